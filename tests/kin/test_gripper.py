@@ -118,3 +118,12 @@ def test_bad_input(small_box):
         g.in_collision(small_box, np.eye(4))
     with pytest.raises(ValueError, match="n: must be positive"):
         g.query_points(0)
+
+
+def test_empty_pose_batches(small_box):
+    g = kin.Gripper.named("da2")
+    mesh = kin.Mesh.from_trimesh(small_box)
+    assert g.in_collision(mesh, np.zeros((0, 4, 4))).shape == (0,)
+    c = g.contacts(mesh, np.zeros((0, 4, 4)))
+    assert c.points.shape == (0, 2, 3) and c.ok.shape == (0,)
+    assert kin.friction_cone_closure(np.zeros((0, 4, 3)), np.zeros((0, 4, 3))).epsilon.shape == (0,)

@@ -183,3 +183,10 @@ def test_torch_tensors_and_lists_are_accepted():
 def test_bad_input_raises_value_error_naming_the_argument(call, match):
     with pytest.raises(ValueError, match=match):
         call()
+
+
+def test_empty_batches_give_empty_results():
+    assert kin.se3_exp(np.zeros((0, 6))).shape == (0, 4, 4)
+    assert kin.se3_log(np.zeros((0, 4, 4))).shape == (0, 6)
+    assert kin.so3_log(np.zeros((0, 3, 3))).shape == (0, 3)
+    assert kin.se3_compose(np.zeros((0, 4, 4)), np.zeros((0, 4, 4))).shape == (0, 4, 4)

@@ -1,11 +1,12 @@
 //! Validation and conversion between numpy arrays and the core's types. Every error is a
 //! `ValueError` that names the argument and says what was received.
 
-use nalgebra::{Matrix3, Matrix4, Point3, Vector3, Vector6};
+use nalgebra::{Matrix4, Point3, Vector3};
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use rayon::prelude::*;
 
 /// A `ValueError` about argument `arg`.
 pub fn value_error(arg: &str, message: impl std::fmt::Display) -> PyErr {
@@ -20,17 +21,73 @@ pub fn batch<T: Copy + numpy::Element>(
     inner: &[usize],
 ) -> PyResult<(usize, Vec<T>)> {
     let shape = array.shape();
-    let expected: Vec<String> = std::iter::once("N".to_string())
-        .chain(inner.iter().map(|d| d.to_string()))
-        .collect();
+    check_shape(arg, shape, inner)?;
+    // Contiguous input (what the façade passes) is one memcpy; iterating an IxDyn view is slow.
+    let data: Vec<T> = match array.as_slice() {
+        Ok(slice) => slice.to_vec(),
+        Err(_) => array.as_array().iter().copied().collect(),
+    };
+    Ok((shape[0], data))
+}
+
+/// The rows of a float array of shape `(N, *inner)` without copying when it is C-contiguous,
+/// after checking shape and finiteness.
+pub fn finite_rows<'a>(
+    arg: &str,
+    array: &'a PyReadonlyArrayDyn<'_, f64>,
+    inner: &[usize],
+) -> PyResult<std::borrow::Cow<'a, [f64]>> {
+    check_shape(arg, array.shape(), inner)?;
+    let data = match array.as_slice() {
+        Ok(slice) => std::borrow::Cow::Borrowed(slice),
+        Err(_) => std::borrow::Cow::Owned(array.as_array().iter().copied().collect()),
+    };
+    let per = inner.iter().product::<usize>().max(1);
+    if let Some(i) = data.par_iter().with_min_len(4096).position_first(|x| !x.is_finite()) {
+        return Err(value_error(arg, format!("non-finite value in row {}", i / per)));
+    }
+    Ok(data)
+}
+
+fn check_shape(arg: &str, shape: &[usize], inner: &[usize]) -> PyResult<()> {
     if shape.len() != inner.len() + 1 || shape[1..] != *inner {
+        let expected: Vec<String> = std::iter::once("N".to_string())
+            .chain(inner.iter().map(|d| d.to_string()))
+            .collect();
         return Err(value_error(
             arg,
             format!("expected shape ({}), got {:?}", expected.join(", "), shape),
         ));
     }
-    let data: Vec<T> = array.as_array().iter().copied().collect();
-    Ok((shape[0], data))
+    Ok(())
+}
+
+/// Applies `f` to every `IN`-float row in parallel, each writing `OUT` floats, or reports the
+/// first row where it fails.
+pub fn map_rows<E: std::fmt::Display + Send>(
+    arg: &str,
+    input: &[f64],
+    in_len: usize,
+    out_len: usize,
+    f: impl Fn(&[f64], &mut [f64]) -> Result<(), E> + Sync + Send,
+) -> PyResult<Vec<f64>> {
+    if in_len == 0 || out_len == 0 {
+        return Err(value_error(arg, "empty rows"));
+    }
+    let n = input.len() / in_len;
+    let mut out = vec![0.0; n * out_len];
+    let failed = out
+        .par_chunks_mut(out_len)
+        .zip(input.par_chunks(in_len))
+        .enumerate()
+        .with_min_len(512)
+        .map(|(i, (dst, src))| f(src, dst).err().map(|e| (i, e.to_string())))
+        .find_first(Option::is_some)
+        .flatten();
+    match failed {
+        Some((row, e)) => Err(value_error(arg, format!("row {row}: {e}"))),
+        None => Ok(out),
+    }
 }
 
 /// [`batch`] for float arrays, also rejecting NaN and infinity.
@@ -58,18 +115,6 @@ pub fn vectors3(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<
     Ok(points(arg, array)?.into_iter().map(|p| p.coords).collect())
 }
 
-/// `(N, 6)` rows as tangent vectors.
-pub fn vectors6(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Vector6<f64>>> {
-    let (_, data) = finite_batch(arg, array, &[6])?;
-    Ok(data.chunks_exact(6).map(Vector6::from_row_slice).collect())
-}
-
-/// `(N, 3, 3)` matrices.
-pub fn matrices3(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Matrix3<f64>>> {
-    let (_, data) = finite_batch(arg, array, &[3, 3])?;
-    Ok(data.chunks_exact(9).map(Matrix3::from_row_slice).collect())
-}
-
 /// `(N, 4, 4)` matrices.
 pub fn matrices4(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Matrix4<f64>>> {
     let (_, data) = finite_batch(arg, array, &[4, 4])?;
@@ -85,14 +130,4 @@ pub fn to_numpy<'py, T: numpy::Element>(
     let array = ArrayD::from_shape_vec(IxDyn(shape), data)
         .map_err(|e| value_error("output", e.to_string()))?;
     Ok(array.into_pyarray(py))
-}
-
-/// Row-major data of square matrices (nalgebra stores columns first).
-pub fn rows_of<const R: usize, const C: usize>(
-    matrices: &[nalgebra::SMatrix<f64, R, C>],
-) -> Vec<f64> {
-    matrices
-        .iter()
-        .flat_map(|m| m.transpose().as_slice().to_vec())
-        .collect()
 }

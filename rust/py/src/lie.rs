@@ -1,71 +1,86 @@
-//! Batched SO(3)/SE(3) maps: `(N, …)` float64 arrays in, `(N, …)` arrays out, GIL released.
+//! Batched SO(3)/SE(3) maps: `(N, …)` float64 arrays in, `(N, …)` arrays out. Rows are read from
+//! the numpy buffer without copying and results written straight into the output, in parallel,
+//! with the GIL released.
 
-use cgdf_kin::lie;
-use nalgebra::{Matrix3, Matrix4, Matrix6, Vector3, Vector6};
-use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
+use std::convert::Infallible;
+
+use cgdf_kin::lie::{self, LieError};
+use nalgebra::{Matrix3, SMatrix, Vector3, Vector6};
+use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-use crate::convert::{matrices3, matrices4, rows_of, to_numpy, value_error, vectors3, vectors6};
+use crate::convert::{finite_rows, map_rows, to_numpy, value_error};
 
-fn vec_data<const D: usize>(vs: &[nalgebra::SVector<f64, D>]) -> Vec<f64> {
-    vs.iter().flat_map(|v| v.iter().copied()).collect()
+type Array<'py> = Bound<'py, PyArrayDyn<f64>>;
+
+/// Writes a matrix into `dst` in row-major order.
+fn put<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>, dst: &mut [f64]) {
+    for r in 0..R {
+        for c in 0..C {
+            dst[r * C + c] = m[(r, c)];
+        }
+    }
 }
 
-/// Maps a fallible function over a batch, naming the first failing row.
-fn try_map<I: Sync, O: Send, E: std::fmt::Display + Send>(
+fn matrix<const R: usize, const C: usize>(src: &[f64]) -> SMatrix<f64, R, C> {
+    SMatrix::<f64, R, C>::from_row_slice(src)
+}
+
+/// Runs `f` over the rows of `input` (shape `(N, *inner)`) giving an `(N, *outer)` array.
+fn apply<'py, E: std::fmt::Display + Send>(
+    py: Python<'py>,
     arg: &str,
-    inputs: &[I],
-    f: impl Fn(&I) -> Result<O, E> + Sync + Send,
-) -> PyResult<Vec<O>> {
-    inputs
-        .par_iter()
-        .with_min_len(256)
-        .map(&f)
-        .collect::<Result<Vec<O>, E>>()
-        .map_err(|e| {
-            let row = inputs.iter().position(|x| f(x).is_err()).unwrap_or(0);
-            value_error(arg, format!("row {row}: {e}"))
-        })
-}
-
-fn map<I: Sync, O: Send>(inputs: &[I], f: impl Fn(&I) -> O + Sync + Send) -> Vec<O> {
-    inputs.par_iter().with_min_len(256).map(f).collect()
+    input: &PyReadonlyArrayDyn<'py, f64>,
+    inner: &[usize],
+    outer: &[usize],
+    f: impl Fn(&[f64], &mut [f64]) -> Result<(), E> + Sync + Send,
+) -> PyResult<Array<'py>> {
+    let rows = finite_rows(arg, input, inner)?;
+    let (in_len, out_len) = (inner.iter().product(), outer.iter().product());
+    let out = py.detach(|| map_rows(arg, &rows, in_len, out_len, f))?;
+    let shape: Vec<usize> = std::iter::once(input.shape()[0]).chain(outer.iter().copied()).collect();
+    to_numpy(py, &shape, out)
 }
 
 #[pyfunction]
-pub fn so3_exp<'py>(py: Python<'py>, w: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let w = vectors3("w", &w)?;
-    let out: Vec<Matrix3<f64>> = py.detach(|| map(&w, lie::so3_exp));
-    to_numpy(py, &[out.len(), 3, 3], rows_of(&out))
+pub fn so3_exp<'py>(py: Python<'py>, w: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+    apply(py, "w", &w, &[3], &[3, 3], |s, d| {
+        put(&lie::so3_exp(&Vector3::from_row_slice(s)), d);
+        Ok::<_, Infallible>(())
+    })
 }
 
 #[pyfunction]
-pub fn so3_log<'py>(py: Python<'py>, r: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let r = matrices3("R", &r)?;
-    let out: Vec<Vector3<f64>> = py.detach(|| try_map("R", &r, lie::so3_log))?;
-    to_numpy(py, &[out.len(), 3], vec_data(&out))
+pub fn so3_log<'py>(py: Python<'py>, r: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+    apply(py, "R", &r, &[3, 3], &[3], |s, d| {
+        d.copy_from_slice(lie::so3_log(&matrix::<3, 3>(s))?.as_slice());
+        Ok::<_, LieError>(())
+    })
 }
 
 #[pyfunction]
-pub fn se3_exp<'py>(py: Python<'py>, xi: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let xi = vectors6("xi", &xi)?;
-    let out: Vec<Matrix4<f64>> = py.detach(|| map(&xi, lie::se3_exp));
-    to_numpy(py, &[out.len(), 4, 4], rows_of(&out))
+pub fn se3_exp<'py>(py: Python<'py>, xi: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+    apply(py, "xi", &xi, &[6], &[4, 4], |s, d| {
+        put(&lie::se3_exp(&Vector6::from_row_slice(s)), d);
+        Ok::<_, Infallible>(())
+    })
 }
 
 #[pyfunction]
-pub fn se3_log<'py>(py: Python<'py>, h: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let h = matrices4("H", &h)?;
-    let out: Vec<Vector6<f64>> = py.detach(|| try_map("H", &h, lie::se3_log))?;
-    to_numpy(py, &[out.len(), 6], vec_data(&out))
+pub fn se3_log<'py>(py: Python<'py>, h: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+    apply(py, "H", &h, &[4, 4], &[6], |s, d| {
+        d.copy_from_slice(lie::se3_log(&matrix::<4, 4>(s))?.as_slice());
+        Ok::<_, LieError>(())
+    })
 }
 
 #[pyfunction]
-pub fn se3_inv<'py>(py: Python<'py>, h: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let h = matrices4("H", &h)?;
-    let out = py.detach(|| try_map("H", &h, lie::se3_inv))?;
-    to_numpy(py, &[out.len(), 4, 4], rows_of(&out))
+pub fn se3_inv<'py>(py: Python<'py>, h: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+    apply(py, "H", &h, &[4, 4], &[4, 4], |s, d| {
+        put(&lie::se3_inv(&matrix::<4, 4>(s))?, d);
+        Ok::<_, LieError>(())
+    })
 }
 
 /// `A[i] · B[i]`; either batch may have length 1 and is then broadcast.
@@ -74,54 +89,64 @@ pub fn se3_compose<'py>(
     py: Python<'py>,
     a: PyReadonlyArrayDyn<'py, f64>,
     b: PyReadonlyArrayDyn<'py, f64>,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let a = matrices4("A", &a)?;
-    let b = matrices4("B", &b)?;
-    let n = a.len().max(b.len());
-    if !(a.len() == b.len() || a.len() == 1 || b.len() == 1) {
+) -> PyResult<Array<'py>> {
+    let ra = finite_rows("A", &a, &[4, 4])?;
+    let rb = finite_rows("B", &b, &[4, 4])?;
+    let (na, nb) = (ra.len() / 16, rb.len() / 16);
+    if !(na == nb || na == 1 || nb == 1) {
         return Err(value_error(
             "B",
-            format!("batch of {} does not broadcast against A's batch of {}", b.len(), a.len()),
+            format!("batch of {nb} does not broadcast against A's batch of {na}"),
         ));
     }
-    // Validate each side first so the error names the right argument.
-    for (arg, batch) in [("A", &a), ("B", &b)] {
-        try_map(arg, batch, lie::split_transform)?;
+    // Validate each side on its own first so the error names the right argument.
+    for (arg, rows) in [("A", &ra), ("B", &rb)] {
+        let bad = py.detach(|| {
+            rows.par_chunks(16)
+                .map(|s| lie::split_transform(&matrix::<4, 4>(s)).err())
+                .enumerate()
+                .find_first(|(_, e)| e.is_some())
+        });
+        if let Some((row, Some(e))) = bad {
+            return Err(value_error(arg, format!("row {row}: {e}")));
+        }
     }
-    let rows: Vec<usize> = (0..n).collect();
-    let out: Vec<Matrix4<f64>> = py.detach(|| {
-        try_map("A", &rows, |&i| lie::se3_compose(&a[i.min(a.len() - 1)], &b[i.min(b.len() - 1)]))
-    })?;
-    to_numpy(py, &[n, 4, 4], rows_of(&out))
+    let n = na.max(nb);
+    let mut out = vec![0.0; n * 16];
+    py.detach(|| {
+        out.par_chunks_mut(16).enumerate().with_min_len(512).try_for_each(|(i, d)| {
+            let x = matrix::<4, 4>(&ra[16 * i.min(na - 1)..][..16]);
+            let y = matrix::<4, 4>(&rb[16 * i.min(nb - 1)..][..16]);
+            put(&lie::se3_compose(&x, &y)?, d);
+            Ok::<_, LieError>(())
+        })
+    })
+    .map_err(|e| value_error("A", e))?;
+    to_numpy(py, &[n, 4, 4], out)
 }
 
 #[pyfunction]
-pub fn se3_adjoint<'py>(py: Python<'py>, h: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let h = matrices4("H", &h)?;
-    let out: Vec<Matrix6<f64>> = py.detach(|| try_map("H", &h, lie::se3_adjoint))?;
-    to_numpy(py, &[out.len(), 6, 6], rows_of(&out))
+pub fn se3_adjoint<'py>(py: Python<'py>, h: PyReadonlyArrayDyn<'py, f64>) -> PyResult<Array<'py>> {
+    apply(py, "H", &h, &[4, 4], &[6, 6], |s, d| {
+        put(&lie::se3_adjoint(&matrix::<4, 4>(s))?, d);
+        Ok::<_, LieError>(())
+    })
 }
 
 #[pyfunction]
-pub fn so3_left_jacobian<'py>(
-    py: Python<'py>,
-    w: PyReadonlyArrayDyn<'py, f64>,
-    inverse: bool,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let w = vectors3("w", &w)?;
-    let f = if inverse { lie::so3_left_jacobian_inv } else { lie::so3_left_jacobian };
-    let out: Vec<Matrix3<f64>> = py.detach(|| map(&w, f));
-    to_numpy(py, &[out.len(), 3, 3], rows_of(&out))
+pub fn so3_left_jacobian<'py>(py: Python<'py>, w: PyReadonlyArrayDyn<'py, f64>, inverse: bool) -> PyResult<Array<'py>> {
+    let f: fn(&Vector3<f64>) -> Matrix3<f64> = if inverse { lie::so3_left_jacobian_inv } else { lie::so3_left_jacobian };
+    apply(py, "w", &w, &[3], &[3, 3], |s, d| {
+        put(&f(&Vector3::from_row_slice(s)), d);
+        Ok::<_, Infallible>(())
+    })
 }
 
 #[pyfunction]
-pub fn se3_left_jacobian<'py>(
-    py: Python<'py>,
-    xi: PyReadonlyArrayDyn<'py, f64>,
-    inverse: bool,
-) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let xi = vectors6("xi", &xi)?;
+pub fn se3_left_jacobian<'py>(py: Python<'py>, xi: PyReadonlyArrayDyn<'py, f64>, inverse: bool) -> PyResult<Array<'py>> {
     let f = if inverse { lie::se3_left_jacobian_inv } else { lie::se3_left_jacobian };
-    let out: Vec<Matrix6<f64>> = py.detach(|| map(&xi, f));
-    to_numpy(py, &[out.len(), 6, 6], rows_of(&out))
+    apply(py, "xi", &xi, &[6], &[6, 6], |s, d| {
+        put(&f(&Vector6::from_row_slice(s)), d);
+        Ok::<_, Infallible>(())
+    })
 }
