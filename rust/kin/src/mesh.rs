@@ -183,6 +183,7 @@ impl Mesh {
         } else {
             TriMeshFlags::empty()
         };
+        // `with_flags` only fails on an empty index list, excluded above.
         let trimesh = TriMesh::with_flags(points, kept, flags).map_err(|_| MeshError::Empty {
             vertices: vertices.len(),
             faces: 0,

@@ -165,10 +165,6 @@ pub struct PyGripper {
     inner: Gripper,
 }
 
-fn poses_arg(poses: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<nalgebra::Isometry3<f64>>> {
-    let m = matrices4("poses", poses)?;
-    cgdf_kin::gripper::isometries(&m).map_err(|e| value_error("poses", e))
-}
 
 #[pymethods]
 impl PyGripper {
@@ -214,10 +210,10 @@ impl PyGripper {
         mesh: &PyMesh,
         poses: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Array<'py, bool>> {
-        let isos = poses_arg(&poses)?;
-        let out: Vec<bool> = py.detach(|| {
-            isos.par_iter().with_min_len(16).map(|iso| self.inner.in_collision(&mesh.inner, iso)).collect()
-        });
+        let poses = matrices4("poses", &poses)?;
+        let out = py
+            .detach(|| self.inner.in_collision_batch(&mesh.inner, &poses))
+            .map_err(|e| value_error("poses", e))?;
         to_numpy(py, &[out.len()], out)
     }
 
@@ -229,10 +225,10 @@ impl PyGripper {
         mesh: &PyMesh,
         poses: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<(Array<'py, bool>, Array<'py, f64>, Array<'py, f64>)> {
-        let isos = poses_arg(&poses)?;
-        let out: Vec<JawContacts> = py.detach(|| {
-            isos.par_iter().with_min_len(16).map(|iso| self.inner.contacts(&mesh.inner, iso)).collect()
-        });
+        let poses = matrices4("poses", &poses)?;
+        let out: Vec<JawContacts> = py
+            .detach(|| self.inner.contacts_batch(&mesh.inner, &poses))
+            .map_err(|e| value_error("poses", e))?;
         let n = out.len();
         let pts = out.iter().flat_map(|c| c.points.iter().flat_map(|p| [p.x, p.y, p.z])).collect();
         let nrm = out
