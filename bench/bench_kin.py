@@ -33,7 +33,7 @@ def best_of(fn, repeat=3):
 def row(name, n, ours, ref_name, ref, ref_n=None):
     ref_n = n if ref_n is None else ref_n
     ours_rate, ref_rate = n / ours, ref_n / ref
-    print(f"{name:<28} ours {ours_rate:>12,.0f}/s   {ref_name:<26} {ref_rate:>12,.0f}/s   ratio {ours_rate / ref_rate:8.1f}x")
+    print(f"{name:<34} ours {ours_rate:>12,.0f}/s   {ref_name:<26} {ref_rate:>12,.0f}/s   ratio {ours_rate / ref_rate:8.1f}x")
 
 
 def random_poses(n, rng, spread):
@@ -99,10 +99,16 @@ def main():
     row("ray cast (first hit)", n, ours, "libigl ray_mesh_intersect", ref, m)
 
     n = int(500_000 * scale)
-    points = rng.uniform(-0.8, 0.8, size=(n, 3))
-    ours = best_of(lambda: mesh.signed_distance(points))
-    ref = best_of(lambda: igl.signed_distance(points, V, F), 1)
-    row("signed distance", n, ours, "libigl signed_distance", ref)
+    # Near the surface (where SDF training samples live), and uniform in a box, which puts many
+    # points deep inside the sphere where every face is almost equally far and a BVH prunes little.
+    radial = rng.normal(size=(n, 3))
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    cases = {"near surface": radial * rng.uniform(0.45, 0.55, size=(n, 1)),
+             "uniform in box": rng.uniform(-0.8, 0.8, size=(n, 3))}
+    for label, points in cases.items():
+        ours = best_of(lambda: mesh.signed_distance(points))
+        ref = best_of(lambda: igl.signed_distance(points, V, F), 1)
+        row(f"signed distance, {label}", n, ours, "libigl signed_distance", ref)
 
     gripper = kin.Gripper.named("da2")
     n = int(200_000 * scale)
@@ -124,7 +130,7 @@ def main():
 
     ref = best_of(fcl_poses, 1)
     row("gripper collision", n, ours, "FCL (trimesh's backend)", ref, m)
-    print(f"{'':<28} ({hit.mean():.0%} of poses collide; FCL checks surface crossings only)")
+    print(f"{'':<34} ({hit.mean():.0%} of poses collide; FCL checks surface crossings only)")
 
     n = int(1_000_000 * scale)
     xi = rng.normal(size=(n, 6))
@@ -141,7 +147,7 @@ def main():
     nrm = -p + rng.normal(scale=0.1, size=p.shape)
     t = best_of(lambda: kin.friction_cone_closure(p, nrm, mu=0.4), 1)
     t_da2 = best_of(lambda: kin.da2_qualities(p, nrm), 1)
-    print(f"{'force closure (4 contacts)':<28} friction cone {n / t:,.0f} sets/s, DA² estimator {n / t_da2:,.0f} sets/s")
+    print(f"{'force closure (4 contacts)':<34} friction cone {n / t:,.0f} sets/s, DA² estimator {n / t_da2:,.0f} sets/s")
 
 
 if __name__ == "__main__":
