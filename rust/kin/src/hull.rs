@@ -7,7 +7,7 @@
 
 use std::collections::HashMap;
 
-use nalgebra::{Matrix5, Vector6};
+use nalgebra::Vector6;
 
 const DIM: usize = 6;
 
@@ -132,15 +132,13 @@ fn initial_simplex(points: &[Vector6<f64>], tol: f64) -> Option<[usize; DIM + 1]
 /// The hyperplane through six points, oriented away from `interior`.
 fn make_facet(points: &[Vector6<f64>], vertices: [usize; DIM], interior: &Vector6<f64>) -> Option<Facet> {
     let base = points[vertices[0]];
-    let rows: Vec<Vector6<f64>> = vertices[1..].iter().map(|&i| points[i] - base).collect();
-    // The normal's components are the signed 5×5 minors of the edge matrix (a generalised
-    // cross product), orthogonal to every edge.
-    let mut normal = Vector6::zeros();
-    for col in 0..DIM {
-        let minor = Matrix5::from_fn(|r, c| rows[r][if c < col { c } else { c + 1 }]);
-        let sign = if col % 2 == 0 { 1.0 } else { -1.0 };
-        normal[col] = sign * minor.determinant();
+    let mut edges = [[0.0; DIM]; DIM - 1];
+    for (row, &i) in edges.iter_mut().zip(&vertices[1..]) {
+        for (e, (p, b)) in row.iter_mut().zip(points[i].iter().zip(base.iter())) {
+            *e = p - b;
+        }
     }
+    let mut normal = null_vector(edges)?;
     let len = normal.norm();
     if !(len > 0.0 && len.is_finite()) {
         return None;
@@ -156,6 +154,47 @@ fn make_facet(points: &[Vector6<f64>], vertices: [usize; DIM], interior: &Vector
         normal,
         offset,
     })
+}
+
+/// A non-zero vector orthogonal to five rows in R⁶ (Gauss–Jordan elimination with full
+/// pivoting), or `None` if the rows are linearly dependent.
+fn null_vector(mut a: [[f64; DIM]; DIM - 1]) -> Option<Vector6<f64>> {
+    let mut used = [false; DIM];
+    let mut pivot_col = [0; DIM - 1];
+    for r in 0..DIM - 1 {
+        let mut best = (0.0, r, 0);
+        for (i, row) in a.iter().enumerate().skip(r) {
+            for (c, &v) in row.iter().enumerate() {
+                if !used[c] && v.abs() > best.0 {
+                    best = (v.abs(), i, c);
+                }
+            }
+        }
+        let (magnitude, pi, pc) = best;
+        if magnitude == 0.0 {
+            return None;
+        }
+        a.swap(r, pi);
+        used[pc] = true;
+        pivot_col[r] = pc;
+        let pivot_row = a[r];
+        for (i, row) in a.iter_mut().enumerate() {
+            if i != r && row[pc] != 0.0 {
+                let factor = row[pc] / pivot_row[pc];
+                for (x, p) in row.iter_mut().zip(pivot_row.iter()) {
+                    *x -= factor * p;
+                }
+            }
+        }
+    }
+    // Each reduced row now reads a[r][pc] n[pc] + a[r][free] n[free] = 0.
+    let free = used.iter().position(|u| !u)?;
+    let mut n = Vector6::zeros();
+    n[free] = 1.0;
+    for (row, &pc) in a.iter().zip(&pivot_col) {
+        n[pc] = -row[free] / row[pc];
+    }
+    Some(n)
 }
 
 #[cfg(test)]
@@ -194,6 +233,23 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn null_vector_is_orthogonal_to_the_rows() {
+        let mut rng = SmallRng::seed_from_u64(2);
+        for _ in 0..100 {
+            let rows: [[f64; DIM]; DIM - 1] =
+                std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+            let n = null_vector(rows).unwrap();
+            for row in &rows {
+                assert!(Vector6::from_row_slice(row).dot(&n).abs() < 1e-12 * n.norm());
+            }
+        }
+        let mut dependent = [[0.0; DIM]; DIM - 1];
+        dependent[0][0] = 1.0;
+        dependent[1][0] = 2.0;
+        assert!(null_vector(dependent).is_none());
     }
 
     #[test]
