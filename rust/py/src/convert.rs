@@ -1,6 +1,8 @@
 //! Validation and conversion between numpy arrays and the core's types. Every error is a
 //! `ValueError` that names the argument and says what was received.
 
+use std::borrow::Cow;
+
 use nalgebra::{Matrix4, Point3, Vector3};
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -13,35 +15,28 @@ pub fn value_error(arg: &str, message: impl std::fmt::Display) -> PyErr {
     PyValueError::new_err(format!("{arg}: {message}"))
 }
 
-/// Checks that `array` has shape `(N, *inner)` and holds only finite values; returns N and the
-/// data in row-major order.
-pub fn batch<T: Copy + numpy::Element>(
+/// The data of an array of shape `(N, *inner)` in row-major order, borrowed from the numpy
+/// buffer when it is C-contiguous (what the façade passes), copied otherwise.
+pub fn rows<'a, T: Copy + numpy::Element>(
     arg: &str,
-    array: &PyReadonlyArrayDyn<'_, T>,
+    array: &'a PyReadonlyArrayDyn<'_, T>,
     inner: &[usize],
-) -> PyResult<(usize, Vec<T>)> {
-    let shape = array.shape();
-    check_shape(arg, shape, inner)?;
-    // Contiguous input (what the façade passes) is one memcpy; iterating an IxDyn view is slow.
-    let data: Vec<T> = match array.as_slice() {
-        Ok(slice) => slice.to_vec(),
-        Err(_) => array.as_array().iter().copied().collect(),
-    };
-    Ok((shape[0], data))
+) -> PyResult<Cow<'a, [T]>> {
+    check_shape(arg, array.shape(), inner)?;
+    Ok(match array.as_slice() {
+        Ok(slice) => Cow::Borrowed(slice),
+        // Iterating an IxDyn view is slow; only strided input takes this path.
+        Err(_) => Cow::Owned(array.as_array().iter().copied().collect()),
+    })
 }
 
-/// The rows of a float array of shape `(N, *inner)` without copying when it is C-contiguous,
-/// after checking shape and finiteness.
+/// [`rows`] for float arrays, also rejecting NaN and infinity.
 pub fn finite_rows<'a>(
     arg: &str,
     array: &'a PyReadonlyArrayDyn<'_, f64>,
     inner: &[usize],
-) -> PyResult<std::borrow::Cow<'a, [f64]>> {
-    check_shape(arg, array.shape(), inner)?;
-    let data = match array.as_slice() {
-        Ok(slice) => std::borrow::Cow::Borrowed(slice),
-        Err(_) => std::borrow::Cow::Owned(array.as_array().iter().copied().collect()),
-    };
+) -> PyResult<Cow<'a, [f64]>> {
+    let data = rows(arg, array, inner)?;
     let per = inner.iter().product::<usize>().max(1);
     if let Some(i) = data.par_iter().with_min_len(4096).position_first(|x| !x.is_finite()) {
         return Err(value_error(arg, format!("non-finite value in row {}", i / per)));
@@ -90,23 +85,9 @@ pub fn map_rows<E: std::fmt::Display + Send>(
     }
 }
 
-/// [`batch`] for float arrays, also rejecting NaN and infinity.
-pub fn finite_batch(
-    arg: &str,
-    array: &PyReadonlyArrayDyn<'_, f64>,
-    inner: &[usize],
-) -> PyResult<(usize, Vec<f64>)> {
-    let (n, data) = batch(arg, array, inner)?;
-    let per = inner.iter().product::<usize>().max(1);
-    if let Some(i) = data.iter().position(|x| !x.is_finite()) {
-        return Err(value_error(arg, format!("non-finite value in row {}", i / per)));
-    }
-    Ok((n, data))
-}
-
 /// `(N, 3)` rows as points.
 pub fn points(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Point3<f64>>> {
-    let (_, data) = finite_batch(arg, array, &[3])?;
+    let data = finite_rows(arg, array, &[3])?;
     Ok(data.chunks_exact(3).map(|c| Point3::new(c[0], c[1], c[2])).collect())
 }
 
@@ -117,7 +98,7 @@ pub fn vectors3(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<
 
 /// `(N, 4, 4)` matrices.
 pub fn matrices4(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Matrix4<f64>>> {
-    let (_, data) = finite_batch(arg, array, &[4, 4])?;
+    let data = finite_rows(arg, array, &[4, 4])?;
     Ok(data.chunks_exact(16).map(Matrix4::from_row_slice).collect())
 }
 

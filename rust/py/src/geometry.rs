@@ -9,7 +9,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 
-use crate::convert::{batch, finite_batch, matrices4, points, to_numpy, value_error, vectors3};
+use crate::convert::{finite_rows, matrices4, points, rows, to_numpy, value_error, vectors3};
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
 
@@ -23,8 +23,8 @@ pub struct PyMesh {
 impl PyMesh {
     #[new]
     fn new(vertices: PyReadonlyArrayDyn<'_, f64>, faces: PyReadonlyArrayDyn<'_, i64>) -> PyResult<Self> {
-        let (_, v) = batch("vertices", &vertices, &[3])?;
-        let (_, f) = batch("faces", &faces, &[3])?;
+        let v = rows("vertices", &vertices, &[3])?;
+        let f = rows("faces", &faces, &[3])?;
         let v: Vec<[f64; 3]> = v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let f: Vec<[i64; 3]> = f.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let arg = |e: &cgdf_kin::mesh::MeshError| match e {
@@ -165,7 +165,6 @@ pub struct PyGripper {
     inner: Gripper,
 }
 
-
 #[pymethods]
 impl PyGripper {
     #[staticmethod]
@@ -256,8 +255,9 @@ fn contact_sets(
     if k == 0 {
         return Err(value_error("points", format!("expected shape (N, k, 3) with k >= 1, got {:?}", points.shape())));
     }
-    let (n, p) = finite_batch("points", points, &[k, 3])?;
-    let (m, q) = finite_batch("normals", normals, &[k, 3])?;
+    let p = finite_rows("points", points, &[k, 3])?;
+    let q = finite_rows("normals", normals, &[k, 3])?;
+    let (n, m) = (points.shape()[0], normals.shape()[0]);
     if n != m {
         return Err(value_error("normals", format!("{m} contact sets for {n} point sets")));
     }
