@@ -33,7 +33,7 @@ PY
 }
 
 env_key() {
-  { requirements test bench; "$python" -V; echo "maturin==1.16.0"; } | sha256sum | cut -c1-16
+  { requirements test bench corpus; "$python" -V; echo "maturin==1.16.0"; } | sha256sum | cut -c1-16
 }
 
 ensure_toolchain() {
@@ -51,7 +51,7 @@ ensure_venv() {
   rm -rf "$venv"
   "$python" -m venv "$venv"
   "$venv/bin/pip" install --quiet --upgrade pip
-  requirements test bench > "$venv/requirements.txt"
+  requirements test bench corpus > "$venv/requirements.txt"
   "$venv/bin/pip" install --quiet -r "$venv/requirements.txt" "maturin==1.16.0"
   "$venv/bin/rerun" analytics disable >/dev/null 2>&1 || true
   touch "$venv/.complete"

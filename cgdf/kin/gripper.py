@@ -62,6 +62,11 @@ class Gripper:
         """The boxes the gripper is made of."""
         return [Part(n, np.array(c), np.array(h)) for n, c, h in self._inner.parts]
 
+    def swept_back(self, distance: float) -> "Gripper":
+        """The volume swept while backing out ``distance`` (m) along the approach: each part
+        stretched toward -y. Testing it for collision checks the whole approach path at once."""
+        return Gripper(self._inner.swept_back(float(distance)))
+
     def marker_segments(self) -> np.ndarray:
         """``(S, 2, 3)`` line segments (gripper frame) for drawing."""
         return self._inner.marker_segments()
@@ -75,6 +80,13 @@ class Gripper:
         lies inside the object."""
         p, single = as_batch(poses, (4, 4), "poses")
         return unbatch(self._inner.in_collision(_inner(mesh), p), single)
+
+    def overlaps(self, poses_a: Any, poses_b: Any) -> np.ndarray:
+        """Whether two copies of this gripper at ``poses_a[i]`` and ``poses_b[i]`` ``(N, 4, 4)``
+        (one frame) intersect: a dual-arm pair must not put one hand through the other."""
+        a, single = as_batch(poses_a, (4, 4), "poses_a")
+        b, _ = as_batch(poses_b, (4, 4), "poses_b")
+        return unbatch(self._inner.overlaps(a, b), single)
 
     def contacts(self, mesh: Mesh, poses: Any) -> Contacts:
         """Closes the jaws at each pose ``(N, 4, 4)`` by casting a ray from each pad toward the

@@ -127,3 +127,34 @@ def test_empty_pose_batches(small_box):
     c = g.contacts(mesh, np.zeros((0, 4, 4)))
     assert c.points.shape == (0, 2, 3) and c.ok.shape == (0,)
     assert kin.friction_cone_closure(np.zeros((0, 4, 3)), np.zeros((0, 4, 3))).epsilon.shape == (0,)
+
+
+def _translated(t):
+    h = np.eye(4)
+    h[:3, 3] = t
+    return h
+
+
+def test_two_hands_overlap_only_when_their_boxes_meet():
+    g = kin.Gripper.named("da2")
+    a = np.stack([np.eye(4)] * 3)
+    b = np.stack([np.eye(4), _translated([0, 0, 0.025]), _translated([0, 0, 0.015])])
+    np.testing.assert_array_equal(g.overlaps(a, b), [True, False, True])
+    assert g.overlaps(np.eye(4), _translated([0.3, 0, 0])) == np.False_
+    with pytest.raises(ValueError, match="poses_b: expected 3 poses like poses_a, got 2"):
+        g.overlaps(a, b[:2])
+
+
+def test_swept_gripper_covers_the_approach_path():
+    g = kin.Gripper.named("da2")
+    cube = kin.Mesh.from_trimesh(trimesh.creation.box(extents=(0.02, 0.02, 0.02)))
+    # The cube lies 4-6 cm behind the palm: hit only when backing out.
+    h = _translated([0, 0.05, 0])
+    assert not g.in_collision(cube, h)
+    assert g.swept_back(0.05).in_collision(cube, h)
+    assert not g.swept_back(0.005).in_collision(cube, h)  # stem reaches -3.9 cm only
+    stem = {p.name: p for p in g.swept_back(0.05).parts}["stem"]
+    np.testing.assert_allclose(stem.center[1] - stem.half_extents[1], -0.03375 - 0.05)
+    assert g.swept_back(0.05).contact_depth == g.contact_depth
+    with pytest.raises(ValueError, match="distance: must be finite and >= 0"):
+        g.swept_back(-0.01)

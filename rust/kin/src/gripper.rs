@@ -148,6 +148,24 @@ impl Gripper {
         }
     }
 
+    /// The volume this gripper sweeps when it backs out by `distance` along its approach
+    /// (−y): every part stretched toward −y. Contacts and opening are unchanged. One collision
+    /// test of the swept gripper is a continuous version of testing a row of stand-offs.
+    pub fn swept_back(&self, distance: f64) -> Gripper {
+        let d = distance.max(0.0);
+        let parts = self
+            .parts
+            .iter()
+            .map(|p| {
+                let mut q = *p;
+                q.center[1] -= 0.5 * d;
+                q.half_extents[1] += 0.5 * d;
+                q
+            })
+            .collect();
+        Gripper { parts, ..self.clone() }
+    }
+
     /// Grasp centre in the gripper frame, `(0, contact_depth, 0)`.
     pub fn grasp_center(&self) -> Point3<f64> {
         Point3::new(0.0, self.contact_depth, 0.0)
@@ -241,6 +259,39 @@ impl Gripper {
         // The pads must not pass each other before both touch.
         out.ok &= travelled <= self.max_opening + 1e-9;
         out
+    }
+
+    /// Whether two copies of this gripper, at `a` and `b` in one frame, overlap (dual-arm pairs
+    /// must not put one hand through the other).
+    pub fn overlaps(&self, a: &Isometry3<f64>, b: &Isometry3<f64>) -> bool {
+        let placed = |iso: &Isometry3<f64>, part: &Part| {
+            (iso * Translation3::from(Vector3::from(part.center)), Cuboid::new(Vector3::from(part.half_extents)))
+        };
+        self.parts.iter().any(|pa| {
+            let (pose_a, box_a) = placed(a, pa);
+            self.parts.iter().any(|pb| {
+                let (pose_b, box_b) = placed(b, pb);
+                // Box against box is always supported; an impossible `Unsupported` counts as overlap.
+                query::intersection_test(&pose_a, &box_a, &pose_b, &box_b).unwrap_or(true)
+            })
+        })
+    }
+
+    /// [`Gripper::overlaps`] for pose pairs `(a[i], b[i])`, in parallel.
+    ///
+    /// # Errors
+    /// [`GripperError::BadPose`] for the first pose that is not a rigid transform.
+    pub fn overlaps_batch(
+        &self,
+        a: &[Matrix4<f64>],
+        b: &[Matrix4<f64>],
+    ) -> Result<Vec<bool>, GripperError> {
+        let (a, b) = (isometries(a)?, isometries(b)?);
+        Ok(a.par_iter()
+            .zip(b.par_iter())
+            .with_min_len(16)
+            .map(|(a, b)| self.overlaps(a, b))
+            .collect())
     }
 
     /// [`Gripper::in_collision`] for a batch of 4×4 poses, in parallel.
@@ -359,6 +410,45 @@ mod tests {
         // Too wide to close on: both rays start inside the object and exit through back faces.
         let c = g.contacts(&big, &pose([0.0, 0.0, 0.0]));
         assert!(!c.ok);
+    }
+
+    #[test]
+    fn swept_gripper_collides_where_any_stand_off_would() {
+        let g = Gripper::named("da2").unwrap();
+        let swept = g.swept_back(0.05);
+        let (v, f) = box_mesh([0.01, 0.01, 0.01]);
+        let mesh = Mesh::new(&v, &f).unwrap();
+        // The 2 cm cube sits 3 cm behind the palm: the gripper misses it, backing out hits it.
+        let pose = pose([0.0, 0.03 + 0.01 + 0.01, 0.0]);
+        assert!(!g.in_collision(&mesh, &pose));
+        let backed = pose * Translation3::new(0.0, -0.04, 0.0);
+        assert!(g.in_collision(&mesh, &backed));
+        assert!(swept.in_collision(&mesh, &pose));
+        assert!(!g.swept_back(0.0).in_collision(&mesh, &pose));
+        assert_eq!(swept.contact_depth, g.contact_depth);
+        let (lo, hi) = (swept.parts[3].center[1] - swept.parts[3].half_extents[1],
+                        swept.parts[3].center[1] + swept.parts[3].half_extents[1]);
+        assert!((lo + 0.03375 + 0.05).abs() < 1e-12 && (hi + 0.005).abs() < 1e-12);
+    }
+
+    #[test]
+    fn overlap_of_two_grippers_depends_on_their_distance() {
+        let g = Gripper::named("da2").unwrap();
+        let here = pose([0.0, 0.0, 0.0]);
+        assert!(g.overlaps(&here, &here));
+        assert!(g.overlaps(&here, &pose([0.0, 0.0, 0.015])), "fingers are 2 cm thick in z");
+        assert!(!g.overlaps(&here, &pose([0.0, 0.0, 0.025])));
+        assert!(!g.overlaps(&here, &pose([0.3, 0.0, 0.0])));
+        // Facing each other tip to tip: free until the fingers meet.
+        let flipped = |y: f64| {
+            Isometry3::from_parts(
+                Translation3::new(0.0, y, 0.0),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+            )
+        };
+        let reach = 2.0 * 0.0675;
+        assert!(!g.overlaps(&here, &flipped(reach + 0.001)));
+        assert!(g.overlaps(&here, &flipped(reach - 0.001)));
     }
 
     #[test]

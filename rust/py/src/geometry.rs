@@ -190,6 +190,13 @@ impl PyGripper {
         self.inner.parts.iter().map(|p| (p.name, p.center, p.half_extents)).collect()
     }
 
+    fn swept_back(&self, distance: f64) -> PyResult<Self> {
+        if !(distance.is_finite() && distance >= 0.0) {
+            return Err(value_error("distance", format!("must be finite and >= 0, got {distance}")));
+        }
+        Ok(Self { inner: self.inner.swept_back(distance) })
+    }
+
     fn marker_segments<'py>(&self, py: Python<'py>) -> PyResult<Array<'py, f64>> {
         let s = self.inner.marker_segments();
         to_numpy(py, &[s.len(), 2, 3], s.iter().flatten().flatten().copied().collect())
@@ -212,6 +219,23 @@ impl PyGripper {
         let poses = matrices4("poses", &poses)?;
         let out = py
             .detach(|| self.inner.in_collision_batch(&mesh.inner, &poses))
+            .map_err(|e| value_error("poses", e))?;
+        to_numpy(py, &[out.len()], out)
+    }
+
+    fn overlaps<'py>(
+        &self,
+        py: Python<'py>,
+        poses_a: PyReadonlyArrayDyn<'py, f64>,
+        poses_b: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Array<'py, bool>> {
+        let a = matrices4("poses_a", &poses_a)?;
+        let b = matrices4("poses_b", &poses_b)?;
+        if a.len() != b.len() {
+            return Err(value_error("poses_b", format!("expected {} poses like poses_a, got {}", a.len(), b.len())));
+        }
+        let out = py
+            .detach(|| self.inner.overlaps_batch(&a, &b))
             .map_err(|e| value_error("poses", e))?;
         to_numpy(py, &[out.len()], out)
     }

@@ -1,0 +1,195 @@
+"""The training dataset: per object, a surface cloud, signed-distance samples and good single-arm
+grasps, all in the centred metric object frame, with one random rotation applied to all three.
+
+Geometry is computed once per object and cached (``<root>/cache/<name>-<key>.npz``, keyed by
+the file's size and mtime and the sampling parameters), so an epoch only draws subsets.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from cgdf.data.grasp_file import GraspFile, read_grasp_file
+from cgdf.data.labelling import sample_surface
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    n_points: int = 1000
+    """Surface points per item (the encoder's input)."""
+    n_sdf: int = 1000
+    """Signed-distance samples per item."""
+    n_grasps: int = 64
+    """Grasps per item (drawn with replacement when an object has fewer)."""
+    min_quality: float = 0.5
+    """Keep grasps of pairs with ``0.5 FC + 0.4 Dex + 0.1 Tor`` at least this (the paper's rule)."""
+    pool_points: int = 20000
+    pool_sdf: int = 40000
+    sdf_sigmas: tuple[float, ...] = (0.003, 0.01, 0.03)
+    """Std of the Gaussian offsets of near-surface SDF samples (m); a tenth of the pool is uniform
+    in the box grown by 10 %."""
+
+
+@dataclass
+class ObjectPools:
+    """Everything one object contributes, before subsampling."""
+
+    name: str
+    surface: np.ndarray  # (P, 3)
+    sdf_points: np.ndarray  # (S, 3)
+    sdf: np.ndarray  # (S,)
+    grasps: np.ndarray  # (G, 4, 4)
+
+
+def split_names(root: str | os.PathLike, split: str) -> list[str]:
+    """Object names of ``split`` in ``root/split.json`` (``train``, ``val``, ``test``,
+    ``test_category``) or every file for ``"all"``."""
+    root = Path(root)
+    if split == "all":
+        return sorted(p.stem for p in (root / "grasps").glob("*.h5"))
+    path = root / "split.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no split file (run `cgdf dataset make` first)")
+    doc = json.loads(path.read_text())
+    if split not in doc:
+        known = [k for k, v in doc.items() if isinstance(v, list) and k != "holdout_categories"]
+        raise ValueError(f"split: unknown split {split!r}; known: {known}")
+    return list(doc[split])
+
+
+def good_single_grasps(f: GraspFile, min_quality: float) -> np.ndarray:
+    """Unique single-arm poses ``(G, 4, 4)`` of the pairs scoring at least ``min_quality``."""
+    good = f.cgdf_quality() >= min_quality
+    poses = f.transforms[good].reshape(-1, 4, 4)
+    if len(poses) == 0:
+        return poses
+    _, first = np.unique(np.round(poses.reshape(len(poses), -1), 9), axis=0, return_index=True)
+    return poses[np.sort(first)]
+
+
+def compute_pools(f: GraspFile, config: SampleConfig, seed: int) -> ObjectPools:
+    """Samples the object's surface and signed distances (Rust core) and collects its grasps."""
+    if f.mesh is None:
+        raise ValueError(f"{f.path}: no mesh to sample (a DA² file needs its mesh directory)")
+    rng = np.random.default_rng(seed)
+    obj = f.mesh
+    surface, _ = sample_surface(obj.vertices, obj.faces, config.pool_points, rng)
+    near, _ = sample_surface(obj.vertices, obj.faces, config.pool_sdf, rng)
+    n_uniform = config.pool_sdf // 10
+    sigma = rng.choice(np.asarray(config.sdf_sigmas), size=(config.pool_sdf, 1))
+    sdf_points = near + rng.normal(size=near.shape) * sigma
+    lo, hi = obj.vertices.min(axis=0), obj.vertices.max(axis=0)
+    pad = 0.1 * (hi - lo)
+    sdf_points[:n_uniform] = rng.uniform(lo - pad, hi + pad, size=(n_uniform, 3))
+    sdf = obj.to_kin().signed_distance(sdf_points)
+    grasps = good_single_grasps(f, config.min_quality)
+    return ObjectPools(obj.name, surface, sdf_points, sdf, grasps)
+
+
+def random_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
+    """Uniform random rotations ``(n, 3, 3)`` (from unit quaternions)."""
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], axis=1)
+
+
+class GraspDataset(Dataset):
+    """Items for training, one object each.
+
+    Each item is a dict of float32 tensors: ``points (n_points, 3)``, ``sdf_points (n_sdf, 3)``,
+    ``sdf (n_sdf,)``, ``grasps (n_grasps, 4, 4)``, and ``rotation (3, 3)`` (the augmentation
+    applied: ``x' = R x`` for points, ``H' = [R 0; 0 1] H`` for grasps; identity when
+    ``augment=False``), plus ``index``. Item ``i`` of epoch ``e`` is the same on every run with the
+    same ``seed`` (call :meth:`set_epoch`).
+
+    Raises:
+        FileNotFoundError: ``root`` has no split file or a listed object has no h5 file.
+        ValueError: an object has no good grasps or no mesh.
+    """
+
+    def __init__(self, root: str | os.PathLike, split: str = "train", *,
+                 config: SampleConfig = SampleConfig(), augment: bool = True, seed: int = 0,
+                 cache: bool = True) -> None:
+        self.root = Path(root)
+        self.names = split_names(self.root, split)
+        if not self.names:
+            raise ValueError(f"{self.root}: split {split!r} has no objects")
+        self.config = config
+        self.augment = augment
+        self.seed = seed
+        self.epoch = 0
+        self.cache = cache
+        self._pools: dict[int, ObjectPools] = {}
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def pools(self, index: int) -> ObjectPools:
+        """The object's cached pools (computed on first use)."""
+        if index not in self._pools:
+            self._pools[index] = self._load_pools(self.names[index])
+        return self._pools[index]
+
+    def __getitem__(self, index: int) -> dict:
+        pools = self.pools(index)
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        c = self.config
+        points = pools.surface[rng.choice(len(pools.surface), c.n_points, replace=False)]
+        pick = rng.choice(len(pools.sdf), c.n_sdf, replace=False)
+        sdf_points, sdf = pools.sdf_points[pick], pools.sdf[pick]
+        grasps = pools.grasps[rng.choice(len(pools.grasps), c.n_grasps,
+                                         replace=len(pools.grasps) < c.n_grasps)]
+        rotation = random_rotations(1, rng)[0] if self.augment else np.eye(3)
+        lift = np.eye(4)
+        lift[:3, :3] = rotation
+        as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+        return {
+            "points": as_t(points @ rotation.T),
+            "sdf_points": as_t(sdf_points @ rotation.T),
+            "sdf": as_t(sdf),
+            "grasps": as_t(lift @ grasps),
+            "rotation": as_t(rotation),
+            "index": index,
+        }
+
+    def _load_pools(self, name: str) -> ObjectPools:
+        path = self.root / "grasps" / f"{name}.h5"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: listed in the split but missing")
+        cache_path = self._cache_path(path)
+        if self.cache and cache_path.is_file():
+            with np.load(cache_path) as z:
+                return ObjectPools(name, z["surface"], z["sdf_points"], z["sdf"], z["grasps"])
+        f = read_grasp_file(path)
+        pools = compute_pools(f, self.config, seed=self.seed)
+        if len(pools.grasps) == 0:
+            raise ValueError(f"{path}: no grasp pair reaches quality {self.config.min_quality}")
+        if self.cache:
+            cache_path.parent.mkdir(exist_ok=True)
+            tmp = cache_path.with_name(cache_path.stem + ".part.npz")
+            np.savez(tmp, surface=pools.surface, sdf_points=pools.sdf_points, sdf=pools.sdf,
+                     grasps=pools.grasps)
+            os.replace(tmp, cache_path)
+        return pools
+
+    def _cache_path(self, path: Path) -> Path:
+        st = path.stat()
+        key = json.dumps([st.st_size, st.st_mtime_ns, asdict(self.config), self.seed])
+        digest = hashlib.sha256(key.encode()).hexdigest()[:12]
+        return self.root / "cache" / f"{path.stem}-{digest}.npz"
