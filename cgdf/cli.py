@@ -27,7 +27,81 @@ def make_parser() -> argparse.ArgumentParser:
     geo.add_argument("--seed", type=int, default=0, help="random seed")
     geo.set_defaults(func=_geometry_demo)
     _add_dataset(sub)
+    _add_train(sub)
     return parser
+
+
+def _add_train(sub) -> None:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    train = sub.add_parser("train", formatter_class=fmt,
+                           help="train a grasp energy model by SE(3) denoising score matching")
+    train.add_argument("--data", required=True, help="dataset directory (from `cgdf dataset make`)")
+    train.add_argument("--out", required=True, help="run directory (checkpoints, logs)")
+    train.add_argument("--arch", default="cgdf", choices=("cgdf", "se3diff"),
+                       help="tri-plane features (cgdf) or one global latent (se3diff baseline)")
+    train.add_argument("--config", default="small", choices=("small", "paper"),
+                       help="model size: small (CPU) or paper (the peers' sizes, for a GPU)")
+    train.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    train.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
+    train.add_argument("--steps", type=int, default=None, help="total optimiser steps")
+    train.add_argument("--max-minutes", type=float, default=0.0,
+                       help="stop with a checkpoint after this wall time (0: no limit)")
+    train.add_argument("--lr", type=float, default=None, help="peak learning rate")
+    train.add_argument("--batch-objects", type=int, default=None, help="objects per step")
+    train.add_argument("--grasps-per-object", type=int, default=None, help="grasps per object")
+    train.add_argument("--seed", type=int, default=None, help="random seed")
+    train.add_argument("--rerun", metavar="FILE.rrd", help="also log the loss curves to rerun")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(func=_train)
+    quality = sub.add_parser("model-quality", formatter_class=fmt,
+                             help="sample grasps on a dataset split and check them on the meshes")
+    quality.add_argument("model", help="checkpoint (model.pt)")
+    quality.add_argument("--data", required=True, help="dataset directory")
+    quality.add_argument("--split", default="test", help="train, val, test or test_category")
+    quality.add_argument("--n-grasps", type=int, default=300, help="grasps sampled per object")
+    quality.add_argument("--max-objects", type=int, default=None, help="first N objects only")
+    quality.add_argument("--seed", type=int, default=0, help="random seed")
+    quality.add_argument("--json", metavar="FILE", help="also write the results as JSON")
+    quality.set_defaults(func=_model_quality)
+
+
+def _train(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import replace
+
+    from cgdf.model import preset
+    from cgdf.train import TrainConfig, Trainer
+
+    overrides = {k: v for k, v in {
+        "steps": args.steps, "lr": args.lr, "batch_objects": args.batch_objects,
+        "grasps_per_object": args.grasps_per_object, "seed": args.seed}.items() if v is not None}
+    config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
+    trainer = Trainer(args.data, args.out, preset(args.config, args.arch), config,
+                      device=args.device, resume=args.resume, rerun=args.rerun)
+    result = trainer.run(progress=not args.no_progress)
+    print(json.dumps(result))
+    print(f"{args.out}/model.pt: step {result['step']}; next: "
+          f"cgdf model-quality {args.out}/model.pt --data {args.data}")
+    return 0
+
+
+def _model_quality(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from cgdf.checkpoint import load_model
+    from cgdf.eval.model_quality import evaluate_split
+
+    model, _ = load_model(args.model)
+    result = evaluate_split(model, args.data, args.split, n_grasps=args.n_grasps,
+                            max_objects=args.max_objects, seed=args.seed, progress=True)
+    summary = result.summary()
+    print(f"{args.split}: {summary['objects']} objects; success {summary['success']:.1%} "
+          f"(lower-energy half {summary['success_low_energy']:.1%}), colliding "
+          f"{summary['colliding']:.1%}, energy AUC {summary['auc']:.3f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(result.to_dict(), indent=1))
+    return 0
 
 
 def _add_dataset(sub) -> None:

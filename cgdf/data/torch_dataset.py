@@ -21,6 +21,10 @@ from cgdf.data.grasp_file import GraspFile, read_grasp_file
 from cgdf.data.labelling import sample_surface
 
 
+CACHE_VERSION = 2
+"""Bumped when the pools' contents change, so old caches are not reused."""
+
+
 @dataclass(frozen=True)
 class SampleConfig:
     n_points: int = 1000
@@ -36,6 +40,14 @@ class SampleConfig:
     sdf_sigmas: tuple[float, ...] = (0.003, 0.01, 0.03)
     """Std of the Gaussian offsets of near-surface SDF samples (m); a tenth of the pool is uniform
     in the box grown by 10 %."""
+    n_negatives: int = 0
+    """Hard negatives per item, drawn from a pool of ``pool_negatives`` per object: dataset grasps
+    moved by ``negative_shift`` (m, plus a push of up to twice that along the approach) and
+    turned by ``negative_turn`` (rad) about the grasp centre, kept only where they collide or
+    stop being antipodal (checked on the mesh)."""
+    pool_negatives: int = 2000
+    negative_shift: float = 0.015
+    negative_turn: float = 0.2
 
 
 @dataclass
@@ -47,6 +59,7 @@ class ObjectPools:
     sdf_points: np.ndarray  # (S, 3)
     sdf: np.ndarray  # (S,)
     grasps: np.ndarray  # (G, 4, 4)
+    negatives: np.ndarray  # (M, 4, 4) near misses of the grasps
 
 
 def split_names(root: str | os.PathLike, split: str) -> list[str]:
@@ -91,7 +104,13 @@ def compute_pools(f: GraspFile, config: SampleConfig, seed: int) -> ObjectPools:
     sdf_points[:n_uniform] = rng.uniform(lo - pad, hi + pad, size=(n_uniform, 3))
     sdf = obj.to_kin().signed_distance(sdf_points)
     grasps = good_single_grasps(f, config.min_quality)
-    return ObjectPools(obj.name, surface, sdf_points, sdf, grasps)
+    negatives = grasps[:0]
+    if len(grasps):
+        gripper = (f.attrs or {}).get("gripper", "da2")
+        negatives = hard_negatives(obj.to_kin(), grasps, config.pool_negatives, rng,
+                                   shift=config.negative_shift, turn=config.negative_turn,
+                                   gripper=gripper)
+    return ObjectPools(obj.name, surface, sdf_points, sdf, grasps, negatives)
 
 
 def random_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -104,6 +123,36 @@ def random_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
         np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
         np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
     ], axis=1)
+
+
+def hard_negatives(mesh, grasps: np.ndarray, n: int, rng: np.random.Generator, *,
+                   shift: float, turn: float, gripper: str = "da2") -> np.ndarray:
+    """``n`` near misses ``(n, 4, 4)`` of the good ``grasps``: small random moves (pushed toward
+    the object along the approach) that collide or lose the antipodal contacts. If few moves
+    fail (a very forgiving object), the failures found are repeated; if none do, the moves are
+    returned as they are."""
+    from cgdf import kin
+    from cgdf.eval.grasp_checks import check_grasps
+    from cgdf.kin import se3_exp
+
+    g = kin.Gripper.named(gripper)
+    found: list[np.ndarray] = []
+    moved = grasps[:0]
+    for _ in range(3):
+        base = grasps[rng.integers(len(grasps), size=2 * n)]
+        rot = base[:, :3, :3]
+        center = base[:, :3, 3] + rot @ g.grasp_center
+        push = rot[:, :, 1] * rng.uniform(0, 2 * shift, size=(len(base), 1))
+        center = center + rng.normal(scale=shift, size=center.shape) + push
+        twist = np.concatenate([np.zeros((len(base), 3)), rng.normal(scale=turn, size=(len(base), 3))], 1)
+        moved = base.copy()
+        moved[:, :3, :3] = se3_exp(twist)[:, :3, :3] @ rot
+        moved[:, :3, 3] = center - moved[:, :3, :3] @ g.grasp_center
+        found.extend(moved[~check_grasps(mesh, moved, gripper=gripper).success])
+        if len(found) >= n:
+            break
+    pool = np.asarray(found) if found else moved
+    return pool[np.arange(n) % len(pool)]
 
 
 class GraspDataset(Dataset):
@@ -155,11 +204,13 @@ class GraspDataset(Dataset):
         sdf_points, sdf = pools.sdf_points[pick], pools.sdf[pick]
         grasps = pools.grasps[rng.choice(len(pools.grasps), c.n_grasps,
                                          replace=len(pools.grasps) < c.n_grasps)]
+        negatives = (pools.negatives[rng.choice(len(pools.negatives), c.n_negatives)]
+                     if c.n_negatives else None)
         rotation = random_rotations(1, rng)[0] if self.augment else np.eye(3)
         lift = np.eye(4)
         lift[:3, :3] = rotation
         as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
-        return {
+        item = {
             "points": as_t(points @ rotation.T),
             "sdf_points": as_t(sdf_points @ rotation.T),
             "sdf": as_t(sdf),
@@ -167,6 +218,9 @@ class GraspDataset(Dataset):
             "rotation": as_t(rotation),
             "index": index,
         }
+        if negatives is not None:
+            item["negatives"] = as_t(lift @ negatives)
+        return item
 
     def _load_pools(self, name: str) -> ObjectPools:
         path = self.root / "grasps" / f"{name}.h5"
@@ -175,7 +229,8 @@ class GraspDataset(Dataset):
         cache_path = self._cache_path(path)
         if self.cache and cache_path.is_file():
             with np.load(cache_path) as z:
-                return ObjectPools(name, z["surface"], z["sdf_points"], z["sdf"], z["grasps"])
+                return ObjectPools(name, z["surface"], z["sdf_points"], z["sdf"], z["grasps"],
+                                   z["negatives"])
         f = read_grasp_file(path)
         pools = compute_pools(f, self.config, seed=self.seed)
         if len(pools.grasps) == 0:
@@ -184,12 +239,14 @@ class GraspDataset(Dataset):
             cache_path.parent.mkdir(exist_ok=True)
             tmp = cache_path.with_name(cache_path.stem + ".part.npz")
             np.savez(tmp, surface=pools.surface, sdf_points=pools.sdf_points, sdf=pools.sdf,
-                     grasps=pools.grasps)
+                     grasps=pools.grasps, negatives=pools.negatives)
             os.replace(tmp, cache_path)
         return pools
 
     def _cache_path(self, path: Path) -> Path:
         st = path.stat()
-        key = json.dumps([st.st_size, st.st_mtime_ns, asdict(self.config), self.seed])
+        pool_fields = {k: v for k, v in asdict(self.config).items()
+                       if k not in ("n_points", "n_sdf", "n_grasps", "n_negatives")}
+        key = json.dumps([st.st_size, st.st_mtime_ns, pool_fields, self.seed, CACHE_VERSION])
         digest = hashlib.sha256(key.encode()).hexdigest()[:12]
         return self.root / "cache" / f"{path.stem}-{digest}.npz"

@@ -147,6 +147,31 @@ def test_torch_dataset_is_deterministic_and_caches_geometry(dataset_dir):
     assert batch["grasps"].shape == (2, 16, 4, 4)
 
 
+def test_hard_negatives_are_near_misses_rotated_with_the_item(dataset_dir):
+    from cgdf.eval.grasp_checks import check_grasps
+
+    out, _, _ = dataset_dir
+    ds = GraspDataset(out, "all", config=replace(SMALL, n_negatives=12, pool_negatives=300),
+                      seed=3, augment=False)
+    index = ds.names.index("chair_000001")
+    pools = ds.pools(index)
+    f = read_grasp_file(out / "grasps" / "chair_000001.h5")
+    mesh = f.mesh.to_kin()
+    assert pools.negatives.shape == (300, 4, 4)
+    assert not check_grasps(mesh, pools.negatives).success.any()
+    assert check_grasps(mesh, pools.grasps).success.mean() > 0.9
+    centre = kin.Gripper.named("da2").grasp_center
+    near = pools.negatives[:, :3, :3] @ centre + pools.negatives[:, :3, 3]
+    good = pools.grasps[:, :3, :3] @ centre + pools.grasps[:, :3, 3]
+    assert np.linalg.norm(near[:, None] - good[None], axis=-1).min(axis=1).max() < 0.1
+    item = GraspDataset(out, "all", config=replace(SMALL, n_negatives=12, pool_negatives=300),
+                        seed=3)[index]
+    r = item["rotation"].double().numpy()
+    rotated = kin.Mesh(f.mesh.vertices @ r.T, f.mesh.faces)
+    assert item["negatives"].shape == (12, 4, 4)
+    assert not check_grasps(rotated, item["negatives"].double().numpy()).success.any()
+
+
 def test_torch_dataset_errors_name_the_problem(dataset_dir, tmp_path):
     out, _, _ = dataset_dir
     with pytest.raises(FileNotFoundError, match="split"):

@@ -1,0 +1,100 @@
+"""Model and training benchmarks: the ``small`` CPU config side by side with the ``paper`` config
+(the peers' sizes, in our code) as the reference.
+
+Run by hand (never part of the tests): ``python bench/bench_train.py --data DIR [--device cuda]``.
+
+1. Parameter counts of both configs for both archs.
+2. Training steps per second (4 objects × 32 grasps, 1000-point clouds, hard negatives).
+3. Energy + score evaluations per second for 300 grasps (the sampler's inner operation: one
+   forward and one first-order backward, no graph kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from dataclasses import replace
+
+import torch
+
+from cgdf.diffusion.score import energy_and_score, random_rotations
+from cgdf.model import GraspEnergyModel, preset
+from cgdf.train import TrainConfig, Trainer
+
+
+def params(model: torch.nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def sync(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+
+
+def steps_per_second(data: str, config_name: str, arch: str, device: str, steps: int) -> float:
+    config = replace(TrainConfig(), steps=10_000, val_every=10**9, checkpoint_every=10**9)
+    with tempfile.TemporaryDirectory() as out:
+        trainer = Trainer(data, out, preset(config_name, arch), config, device=device)
+        for i in range(len(trainer.train_set)):
+            trainer.train_set.pools(i)  # geometry is cached once per object; not timed
+        for _ in range(2):
+            trainer.train_step()
+        sync(device)
+        t = time.perf_counter()
+        for _ in range(steps):
+            trainer.train_step()
+        sync(device)
+        seconds = time.perf_counter() - t
+        trainer.close()
+    return steps / seconds
+
+
+def evaluations_per_second(config_name: str, device: str, repeats: int) -> float:
+    model = GraspEnergyModel.from_config(preset(config_name)).to(device).eval()
+    g = torch.Generator().manual_seed(0)
+    cloud = ((torch.rand(1, 1000, 3, generator=g) - 0.5) * 0.8).to(device)
+    with torch.no_grad():
+        latent = model.encode(cloud)
+    centers = ((torch.rand(1, 300, 3, generator=g) - 0.5) * 0.8).to(device)
+    rotations = random_rotations((1, 300), g).to(device)
+    k = torch.full((1, 300), 0.1, device=device)
+    energy_and_score(model, latent, centers, rotations, k)
+    sync(device)
+    t = time.perf_counter()
+    for _ in range(repeats):
+        energy_and_score(model, latent, centers, rotations, k)
+    sync(device)
+    return repeats * 300 / (time.perf_counter() - t)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", required=True, help="a dataset from `cgdf dataset make`")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--steps", type=int, default=10, help="timed steps per config")
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, device {args.device}, {torch.get_num_threads()} threads")
+
+    print("1. parameters")
+    for name in ("small", "paper"):
+        counts = [params(GraspEnergyModel.from_config(preset(name, a))) for a in ("cgdf", "se3diff")]
+        print(f"  {name:<6} cgdf {counts[0]:>11,}   se3diff {counts[1]:>11,}   "
+              f"({counts[0] * 4 / 2**20:.1f} MB float32)")
+
+    print("2. training steps per second (4 objects x 32 grasps)")
+    for arch in ("cgdf", "se3diff"):
+        small = steps_per_second(args.data, "small", arch, args.device, args.steps)
+        paper = steps_per_second(args.data, "paper", arch, args.device, max(2, args.steps // 5))
+        print(f"  {arch:<8} small {small:7.2f} steps/s ({1 / small:.3f} s/step)   "
+              f"paper {paper:7.3f} steps/s ({1 / paper:.2f} s/step)   ratio {small / paper:5.1f}x")
+
+    print("3. energy + score evaluations per second, 300 grasps")
+    small = evaluations_per_second("small", args.device, 20)
+    paper = evaluations_per_second("paper", args.device, 3)
+    print(f"  small {small:10,.0f} grasps/s   paper {paper:10,.0f} grasps/s   "
+          f"ratio {small / paper:5.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,72 @@
+"""Checkpoints: state dicts plus the full model config, the training data fingerprint and
+(for resuming) optimiser, scheduler and step. Always loaded with ``weights_only=True``."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import torch
+
+from cgdf.model import GraspEnergyModel, ModelConfig
+
+FORMAT = "cgdf-checkpoint-1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupt, or not one of ours."""
+
+
+def data_fingerprint(root: str | os.PathLike, names: list[str]) -> str:
+    """A hash of the training objects' names and grasp arrays (independent of file times)."""
+    import h5py
+
+    h = hashlib.sha256()
+    for name in sorted(names):
+        h.update(name.encode())
+        with h5py.File(Path(root) / "grasps" / f"{name}.h5", "r") as f:
+            h.update(f["grasps/transforms"][()].tobytes())
+    return h.hexdigest()[:16]
+
+
+def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *, extra: dict | None = None) -> Path:
+    """Writes atomically (temporary file, then rename)."""
+    path = Path(path)
+    payload = {"format": FORMAT, "model_config": model.config.to_dict(),
+               "model": model.state_dict(), **(extra or {})}
+    tmp = path.with_name(path.name + ".part")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict:
+    """The checkpoint's contents.
+
+    Raises:
+        CheckpointError: missing file, not a torch file, or not a CGDF checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        payload = torch.load(path, map_location=device, weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for bad files
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a CGDF checkpoint (format {FORMAT!r} expected)")
+    return payload
+
+
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> tuple[GraspEnergyModel, dict]:
+    """The model in ``eval()`` mode, and the checkpoint's other entries."""
+    payload = read_checkpoint(path, device)
+    try:
+        config = ModelConfig.from_dict(payload["model_config"])
+        model = GraspEnergyModel.from_config(config).to(device)
+        model.load_state_dict(payload["model"])
+    except (KeyError, ValueError, RuntimeError) as exc:
+        raise CheckpointError(f"{path}: does not match the model it describes ({exc})") from exc
+    model.eval()
+    return model, {k: v for k, v in payload.items() if k != "model"}

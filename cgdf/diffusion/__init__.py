@@ -1,0 +1,1 @@
+"""Diffusion on grasp poses: the denoising loss and the annealed Langevin samplers."""

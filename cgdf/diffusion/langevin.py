@@ -1,0 +1,114 @@
+"""Annealed Langevin dynamics on R³ × SO(3) (the SE3DiF / CGDF sampler), in the convention of
+:mod:`cgdf.diffusion.score`: the gradient is taken w.r.t. the tangent ``v`` and the update is
+applied through the same ``c ← c + L v_t``, ``R ← Exp(v_ω) R``.
+
+``energy_fn`` makes the energy pluggable (part-guided sampling takes the max of two contexts);
+``on_step`` sees every step (the run log).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+
+from cgdf.diffusion.score import K_MIN, energy_and_score, random_rotations, sigma, so3_exp
+from cgdf.model.energy import GraspEnergyModel, ShapeLatent
+
+
+@dataclass(frozen=True)
+class LangevinSchedule:
+    """SE3DiF's settings: 70 annealed steps then 50 noiseless fit steps, 2 updates each."""
+
+    steps: int = 70
+    fit_steps: int = 50
+    inner_steps: int = 2
+    base_step: float = 1e-3
+    """Step size at the smallest noise; it grows with ``σ(k)² / σ(k_min)²``."""
+    noise_scale: float = 0.5
+    fit_step: float = 3e-3
+
+    def phases(self) -> list[tuple[float, float, float]]:
+        """``(k, step size, noise)`` for every outer step."""
+        out = []
+        s_min = float(sigma(torch.tensor(K_MIN))) ** 2
+        for t in range(self.steps):
+            k = min(1.0, (self.steps - t) / self.steps + K_MIN)
+            ratio = float(sigma(torch.tensor(k))) ** 2 / s_min
+            out.append((k, self.base_step * ratio, self.noise_scale))
+        out += [(K_MIN, self.fit_step, 0.0)] * self.fit_steps
+        return out
+
+
+@dataclass
+class StepState:
+    """What one sampler step produced (passed to ``on_step``)."""
+
+    step: int
+    k: float
+    step_size: float
+    centers: torch.Tensor  # (B, G, 3)
+    rotations: torch.Tensor  # (B, G, 3, 3)
+    energy: torch.Tensor  # (B, G)
+    grad_norm: torch.Tensor  # (B, G)
+
+
+EnergyFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+
+def default_energy_fn(model: GraspEnergyModel, latent: ShapeLatent) -> EnergyFn:
+    def fn(c, r, k):
+        return energy_and_score(model, latent, c, r, k)
+    return fn
+
+
+def initial_grasps(lo: torch.Tensor, hi: torch.Tensor, n: int, generator: torch.Generator):
+    """Grasp centres uniform in the box ``[lo, hi]`` ``(B, 3)`` and uniform rotations."""
+    b = lo.shape[0]
+    u = torch.rand(b, n, 3, generator=generator, device=lo.device)
+    centers = lo.unsqueeze(1) + u * (hi - lo).unsqueeze(1)
+    return centers, random_rotations((b, n), generator, device=lo.device)
+
+
+def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor, unit: float,
+             schedule: LangevinSchedule = LangevinSchedule(),
+             generator: torch.Generator | None = None,
+             on_step: Callable[[StepState], None] | None = None):
+    """Runs the schedule from the given grasps; returns final centres, rotations and energies
+    at ``k_min``."""
+    c, r = centers.detach(), rotations.detach()
+    for t, (k, step, noise) in enumerate(schedule.phases()):
+        kk = torch.full(c.shape[:2], k, device=c.device)
+        for _ in range(schedule.inner_steps):
+            e, grad = energy_fn(c, r, kk)
+            delta = -0.5 * step * grad
+            if noise > 0:
+                delta = delta + (step**0.5) * noise * torch.randn(grad.shape, generator=generator,
+                                                                 device=c.device)
+            c = (c + unit * delta[..., :3]).detach()
+            r = (so3_exp(delta[..., 3:]) @ r).detach()
+        if on_step is not None:
+            on_step(StepState(t, k, step, c, r, e.detach(), grad.detach().norm(dim=-1)))
+    kk = torch.full(c.shape[:2], K_MIN, device=c.device)
+    e, _ = energy_fn(c, r, kk)
+    return c, r, e.detach()
+
+
+def sample_grasps(model: GraspEnergyModel, cloud: torch.Tensor, n: int, *,
+                  schedule: LangevinSchedule = LangevinSchedule(), seed: int = 0,
+                  margin: float = 0.05):
+    """Unconstrained grasps ``(B, n)`` on clouds ``(B, N, 3)`` (m): encoded once, started
+    uniformly in the cloud's box grown by ``margin``. Returns ``(poses (B, n, 4, 4), energy)``."""
+    from cgdf.model.energy import center_rotation_to_pose
+
+    model.eval()
+    generator = torch.Generator(device=cloud.device).manual_seed(seed)
+    with torch.no_grad():
+        latent = model.encode(cloud)
+    lo = cloud.amin(dim=1) - margin
+    hi = cloud.amax(dim=1) + margin
+    c0, r0 = initial_grasps(lo, hi, n, generator)
+    c, r, e = langevin(default_energy_fn(model, latent), c0, r0,
+                       model.config.translation_unit, schedule, generator)
+    return center_rotation_to_pose(c, r, model.grasp_center), e

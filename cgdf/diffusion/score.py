@@ -1,0 +1,126 @@
+"""SE(3) denoising score matching: the noise schedule, grasp perturbation, the score by autograd,
+and the training loss.
+
+Convention (one for loss and sampler): a grasp is its grasp centre ``c`` (m) and rotation ``R``;
+the diffusion runs on R³ × SO(3) with tangent ``v = [v_t, v_ω]``, acting as
+``c ← c + L·v_t`` (``L = translation_unit``) and ``R ← Exp(v_ω)·R``. Rotations therefore turn the
+gripper about its own grasp centre, not about the object origin. The score is
+``∇_v E(c + L v_t, Exp(v_ω) R)`` at ``v = 0``, taken by autograd; since ``v = 0`` exactly,
+``Exp(v_ω) ≈ I + [v_ω]×`` gives the same first derivative and avoids the singular series.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from cgdf.model.energy import GraspEnergyModel, ShapeLatent
+
+SCHEDULE_BASE = 0.5
+"""``s`` of the SE3DiF schedule ``σ(k) = sqrt((s^(2k) - 1) / (2 ln s))``."""
+K_MIN = 1e-3
+
+
+def sigma(k: torch.Tensor, s: float = SCHEDULE_BASE) -> torch.Tensor:
+    """Noise scale at diffusion time ``k ∈ (0, 1]``: 0.0316 at 1e-3, 0.601 at 0.5, 0.736 at 1."""
+    return torch.sqrt((s ** (2 * k) - 1) / (2 * math.log(s)))
+
+
+def hat(w: torch.Tensor) -> torch.Tensor:
+    """Skew matrices ``(…, 3, 3)`` of vectors ``(…, 3)``."""
+    z = torch.zeros_like(w[..., 0])
+    x, y, zz = w[..., 0], w[..., 1], w[..., 2]
+    return torch.stack([torch.stack([z, -zz, y], -1), torch.stack([zz, z, -x], -1),
+                        torch.stack([-y, x, z], -1)], -2)
+
+
+def so3_exp(w: torch.Tensor) -> torch.Tensor:
+    """Rodrigues' formula, with Taylor terms below 1e-4 rad (no gradient needed through it)."""
+    theta = w.norm(dim=-1, keepdim=True).unsqueeze(-1)
+    small = theta < 1e-4
+    t = torch.where(small, torch.ones_like(theta), theta)
+    a = torch.where(small, 1 - theta**2 / 6, torch.sin(t) / t)
+    b = torch.where(small, 0.5 - theta**2 / 24, (1 - torch.cos(t)) / t**2)
+    k = hat(w)
+    eye = torch.eye(3, dtype=w.dtype, device=w.device).expand_as(k)
+    return eye + a * k + b * (k @ k)
+
+
+def random_rotations(shape: tuple[int, ...], generator: torch.Generator | None = None,
+                     device=None) -> torch.Tensor:
+    """Uniform rotations ``(*shape, 3, 3)`` from normalised Gaussian quaternions."""
+    q = torch.randn(*shape, 4, generator=generator, device=device)
+    q = q / q.norm(dim=-1, keepdim=True)
+    w, x, y, z = q.unbind(-1)
+    return torch.stack([
+        torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], -2)
+
+
+def draw_noise(b: int, g: int, generator: torch.Generator | None = None, device=None):
+    """Diffusion times ``k ~ U(k_min, 1)`` ``(b, g)`` and standard normals ``z (b, g, 6)``.
+
+    Drawn for a whole step at once so that data-parallel ranks, each taking its share of the
+    objects, see exactly the noise a single process would."""
+    k = K_MIN + (1 - K_MIN) * torch.rand(b, g, generator=generator, device=device)
+    z = torch.randn(b, g, 6, generator=generator, device=device)
+    return k, z
+
+
+def perturb(centers: torch.Tensor, rotations: torch.Tensor, k: torch.Tensor, z: torch.Tensor,
+            unit: float):
+    """Noised grasps ``c̃ = c + σ L z_t``, ``R̃ = Exp(σ z_ω) R``."""
+    s = sigma(k).unsqueeze(-1)
+    return centers + unit * s * z[..., :3], so3_exp(s * z[..., 3:]) @ rotations
+
+
+def energy_and_score(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
+                     rotations: torch.Tensor, k: torch.Tensor, *, create_graph: bool = False):
+    """Energy ``(B, G)`` and its gradient ``(B, G, 6)`` w.r.t. the tangent ``v`` at 0."""
+    v = torch.zeros(*centers.shape[:-1], 6, dtype=centers.dtype, device=centers.device,
+                    requires_grad=True)
+    eye = torch.eye(3, dtype=centers.dtype, device=centers.device)
+    c = centers + model.config.translation_unit * v[..., :3]
+    r = (eye + hat(v[..., 3:])) @ rotations
+    e = model.energy_at(latent, c, r, k)
+    (grad,) = torch.autograd.grad(e.sum(), v, create_graph=create_graph)
+    return e, grad
+
+
+def denoising_loss(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
+                   rotations: torch.Tensor, k: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """σ-weighted denoising score matching: ``mean |σ ∇_v E(noised) − z|`` (L1), with the noise
+    ``(k, z)`` from :func:`draw_noise`.
+
+    The energy is a negative log density, so its gradient should point along the noise
+    (``∇E ≈ z/σ``). Weighting by σ makes every noise level count equally (a model that predicts
+    0 scores E|z| ≈ 0.80 at every σ); the peers' unweighted L1 is dominated by the smallest σ.
+    """
+    noisy_c, noisy_r = perturb(centers, rotations, k, z, model.config.translation_unit)
+    _, grad = energy_and_score(model, latent, noisy_c, noisy_r, k, create_graph=True)
+    return (sigma(k).unsqueeze(-1) * grad - z).abs().mean()
+
+
+def sdf_loss(model: GraspEnergyModel, latent: ShapeLatent, points: torch.Tensor,
+             sdf: torch.Tensor) -> torch.Tensor:
+    """L1 between predicted and true signed distances, both clipped to ±``sdf_clip``, in units of
+    the clip (so 1.0 is the largest possible error per point)."""
+    clip = model.config.sdf_clip
+    pred = model.sdf(latent, points).clamp(-clip, clip)
+    return (pred - sdf.clamp(-clip, clip)).abs().mean() / clip
+
+
+def contrast_loss(model: GraspEnergyModel, latent: ShapeLatent, good: torch.Tensor,
+                  negatives: torch.Tensor) -> torch.Tensor:
+    """``mean softplus(E(good_i) − E(negative_i))`` at ``k_min``: the first ``n`` good grasps of
+    each object against its ``n`` near misses ``(B, n, 4, 4)`` (both drawn at random, so the pairs
+    are unrelated). Pushes the energy of grasps that collide or slip above that of good ones,
+    which denoising alone learns slowly (collisions are a small CPU model's main failure)."""
+    n = min(good.shape[1], negatives.shape[1])
+    poses = torch.cat([good[:, :n], negatives[:, :n]], dim=1)
+    k = torch.full(poses.shape[:2], K_MIN, device=poses.device)
+    e = model.energy(latent, poses, k)
+    return torch.nn.functional.softplus(e[:, :n] - e[:, n:]).mean()

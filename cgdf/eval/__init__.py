@@ -1,0 +1,1 @@
+"""Metrics: single-grasp checks against the exact mesh, energy AUC (more with the eval issue)."""

@@ -1,0 +1,111 @@
+"""How good a trained model's own samples are, per held-out object: the share of sampled grasps
+that are antipodal and collision-free against the exact mesh, and the energy AUC of the
+dataset's good grasps against random poses. This is the check ``cgdf train`` models are judged
+by (part-guided sampling and the paper's metrics live in the sampler and eval modules)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cgdf.data.grasp_file import read_grasp_file
+from cgdf.data.labelling import sample_surface
+from cgdf.data.torch_dataset import good_single_grasps, split_names
+from cgdf.diffusion.langevin import LangevinSchedule, initial_grasps, sample_grasps
+from cgdf.diffusion.score import K_MIN
+from cgdf.eval.grasp_checks import check_grasps, energy_auc
+from cgdf.model import GraspEnergyModel
+
+
+@dataclass
+class ObjectQuality:
+    name: str
+    success: float
+    """Share of sampled grasps antipodal and collision-free."""
+    success_low_energy: float
+    """The same among the lower-energy half of the samples."""
+    colliding: float
+    antipodal: float
+    auc: float
+    """P(energy of a dataset grasp < energy of a random pose), both at the smallest noise."""
+
+
+@dataclass
+class ModelQuality:
+    objects: list[ObjectQuality] = field(default_factory=list)
+
+    def mean(self, key: str) -> float:
+        return float(np.mean([getattr(o, key) for o in self.objects]))
+
+    def summary(self) -> dict:
+        keys = ("success", "success_low_energy", "colliding", "antipodal", "auc")
+        return {"objects": len(self.objects), **{k: self.mean(k) for k in keys}}
+
+    def to_dict(self) -> dict:
+        return {"summary": self.summary(), "objects": [asdict(o) for o in self.objects]}
+
+
+def evaluate_object(model: GraspEnergyModel, path: str | os.PathLike, *, n_grasps: int = 300,
+                    n_points: int = 1000, seed: int = 0,
+                    schedule: LangevinSchedule = LangevinSchedule()) -> ObjectQuality:
+    """Samples ``n_grasps`` unconstrained grasps on a 1000-point cloud of the object's surface and
+    checks them against its mesh."""
+    f = read_grasp_file(path)
+    if f.mesh is None:
+        raise ValueError(f"{path}: no mesh to check grasps against")
+    rng = np.random.default_rng(seed)
+    cloud_np, _ = sample_surface(f.mesh.vertices, f.mesh.faces, n_points, rng)
+    cloud = torch.as_tensor(cloud_np, dtype=torch.float32).unsqueeze(0)
+    model.eval()
+    poses, energy = sample_grasps(model, cloud, n_grasps, schedule=schedule, seed=seed)
+    mesh = f.mesh.to_kin()
+    check = check_grasps(mesh, poses[0].double().numpy(), gripper=model.config.gripper)
+    e = energy[0].numpy()
+    low = e <= np.median(e)
+    return ObjectQuality(
+        name=f.mesh.name, success=float(check.success.mean()),
+        success_low_energy=float(check.success[low].mean()),
+        colliding=float(check.collision.mean()), antipodal=float(check.antipodal.mean()),
+        auc=_auc_against_random(model, cloud, good_single_grasps(f, 0.5), n_grasps, seed))
+
+
+def _auc_against_random(model: GraspEnergyModel, cloud: torch.Tensor, good: np.ndarray,
+                        n: int, seed: int) -> float:
+    from cgdf.model.energy import pose_to_center_rotation
+
+    g = torch.Generator().manual_seed(seed + 1)
+    pick = torch.randperm(len(good), generator=g)[:n]
+    good_t = torch.as_tensor(good[pick.numpy()], dtype=torch.float32).unsqueeze(0)
+    margin = 0.05
+    c_rand, r_rand = initial_grasps(cloud.amin(dim=1) - margin, cloud.amax(dim=1) + margin, n, g)
+    with torch.no_grad():
+        latent = model.encode(cloud)
+        c_good, r_good = pose_to_center_rotation(good_t, model.grasp_center)
+        centers = torch.cat([c_good, c_rand], dim=1)
+        rotations = torch.cat([r_good, r_rand], dim=1)
+        e = model.energy_at(latent, centers, rotations,
+                            torch.full(centers.shape[:2], K_MIN))[0].numpy()
+    return energy_auc(e[: len(pick)], e[len(pick):])
+
+
+def evaluate_split(model: GraspEnergyModel, root: str | os.PathLike, split: str = "test", *,
+                   n_grasps: int = 300, max_objects: int | None = None, seed: int = 0,
+                   schedule: LangevinSchedule = LangevinSchedule(),
+                   progress: bool = False) -> ModelQuality:
+    """:func:`evaluate_object` over the objects of a dataset split."""
+    names = split_names(root, split)[:max_objects]
+    if not names:
+        raise ValueError(f"{root}: split {split!r} has no objects")
+    out = ModelQuality()
+    for i, name in enumerate(names):
+        out.objects.append(evaluate_object(model, Path(root) / "grasps" / f"{name}.h5",
+                                           n_grasps=n_grasps, seed=seed + i, schedule=schedule))
+        if progress:
+            o = out.objects[-1]
+            print(f"  {name}: success {o.success:.1%} colliding {o.colliding:.1%} auc {o.auc:.3f}",
+                  flush=True)
+    return out

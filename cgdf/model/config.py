@@ -1,0 +1,72 @@
+"""Model sizes. ``small`` trains on a 2-core CPU within an hour; ``paper`` has the peers' sizes
+(VN hidden 128, c_dim 44, 5 blocks, 32² planes, depth-5 U-Net, 8 × 512 feature MLP, 30 query
+points) and is meant for a GPU."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+ARCHS = ("cgdf", "se3diff")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    arch: str = "cgdf"
+    """``cgdf`` (tri-plane features) or ``se3diff`` (one global latent, the baseline)."""
+    gripper: str = "da2"
+    n_query_points: int = 16
+    """Points on the gripper (from the kinematics core's model) where features are read."""
+    vn_hidden: int = 32
+    c_dim: int = 16
+    """VN channels of the per-point code; the plane features have ``3 · c_dim`` channels."""
+    n_blocks: int = 3
+    knn: int = 10
+    plane_resolution: int = 32
+    unet_depth: int = 3
+    unet_width: int = 32
+    mlp_hidden: int = 128
+    mlp_layers: int = 4
+    """Feature-MLP layers; the input is concatenated back in before layer ``mlp_layers // 2``."""
+    point_features: int = 7
+    """Outputs per query point (channel 0 is the SDF)."""
+    energy_hidden: int = 256
+    time_features: int = 32
+    plane_half_extent: float = 0.6
+    """Half side of the plane box (m) around the cloud's box centre: a 1 m object fits with 10 cm
+    to spare; query points beyond read the border features."""
+    translation_unit: float = 0.125
+    """Metres per unit of the diffusion's translation coordinate (the peers' ×8)."""
+    sdf_clip: float = 0.1
+    """SDF targets and predictions are compared clipped to ±this (m)."""
+
+    def __post_init__(self) -> None:
+        if self.arch not in ARCHS:
+            raise ValueError(f"arch: expected one of {ARCHS}, got {self.arch!r}")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and value <= 0:
+                raise ValueError(f"ModelConfig.{f.name} must be positive, got {value}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"model config: unknown keys {sorted(unknown)}")
+        return cls(**d)
+
+
+SMALL = ModelConfig()
+PAPER = ModelConfig(n_query_points=30, vn_hidden=128, c_dim=44, n_blocks=5, knn=20,
+                    plane_resolution=32, unet_depth=5, unet_width=64, mlp_hidden=512,
+                    mlp_layers=8, energy_hidden=512, time_features=132)
+PRESETS = {"small": SMALL, "paper": PAPER}
+
+
+def preset(name: str, arch: str = "cgdf") -> ModelConfig:
+    if name not in PRESETS:
+        raise ValueError(f"config: expected one of {sorted(PRESETS)}, got {name!r}")
+    return replace(PRESETS[name], arch=arch)

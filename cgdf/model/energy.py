@@ -1,0 +1,180 @@
+"""The grasp energy model ``E(H, k | P)``: shape encoder → per-point features at the gripper's
+query points → energy, plus an SDF read from the same features.
+
+All inputs and outputs are in the object frame, metres. Internally points are mapped to network
+units by subtracting the centre of the full cloud's box (:func:`frame_center`) and dividing by
+``plane_half_extent``; a sub-cloud (a target region) is encoded with the full cloud's centre, so
+one object has one frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from cgdf.model.config import ModelConfig
+from cgdf.model.encoders import GlobalEncoder, TriPlaneEncoder
+from cgdf.model.planes import sample_planes
+
+
+@dataclass
+class ShapeLatent:
+    """An encoded cloud: tri-planes ``(B, 3, F, R, R)`` or a global code ``(B, F)``, and the
+    frame its coordinates were normalised with."""
+
+    features: torch.Tensor
+    center: torch.Tensor  # (B, 3) metres
+
+
+def frame_center(cloud: torch.Tensor) -> torch.Tensor:
+    """Centre of the cloud's axis-aligned box ``(B, 3)``: keeps the object inside the planes
+    however far its surface centroid is from the middle."""
+    return 0.5 * (cloud.amax(dim=1) + cloud.amin(dim=1))
+
+
+class FourierTime(nn.Module):
+    """Fixed random Fourier features of the diffusion time ``k ∈ [0, 1]``."""
+
+    def __init__(self, n: int, scale: float = 16.0) -> None:
+        super().__init__()
+        self.register_buffer("freq", torch.randn(n // 2, generator=torch.Generator().manual_seed(0)) * scale)
+
+    def forward(self, k: torch.Tensor) -> torch.Tensor:
+        angle = 2 * math.pi * k.unsqueeze(-1) * self.freq
+        return torch.cat([angle.sin(), angle.cos()], dim=-1)
+
+
+class FeatureMLP(nn.Module):
+    """DeepSDF-style MLP over ``[latent ‖ embed(position) + embed(time) ‖ position]`` with the
+    input concatenated back halfway; SiLU keeps the energy smooth for Langevin steps."""
+
+    def __init__(self, latent_dim: int, c: ModelConfig) -> None:
+        super().__init__()
+        e = c.mlp_hidden // 2
+        self.time = nn.Sequential(FourierTime(c.time_features), nn.Linear(c.time_features, e), nn.SiLU())
+        self.pos = nn.Sequential(nn.Linear(3, e), nn.SiLU())
+        d_in = latent_dim + e + 3
+        self.skip_at = c.mlp_layers // 2
+        layers = []
+        for i in range(c.mlp_layers):
+            width_in = d_in if i == 0 else c.mlp_hidden + (d_in if i == self.skip_at else 0)
+            layers.append(nn.Linear(width_in, c.mlp_hidden))
+        self.layers = nn.ModuleList(layers)
+        self.out = nn.Linear(c.mlp_hidden, c.point_features)
+
+    def forward(self, latent: torch.Tensor, coords: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        x0 = torch.cat([latent, self.pos(coords) + self.time(k), coords], dim=-1)
+        x = x0
+        for i, layer in enumerate(self.layers):
+            if i == self.skip_at and i > 0:
+                x = torch.cat([x, x0], dim=-1)
+            x = nn.functional.silu(layer(x))
+        return self.out(x)
+
+
+class GraspEnergyModel(nn.Module):
+    """CGDF (``arch="cgdf"``) or the SE3Diff baseline (``arch="se3diff"``).
+
+    ``query_points`` are the gripper model's own points (gripper frame, m), so the energy reads
+    the shape where the fingers, palm and stem actually are.
+    """
+
+    def __init__(self, config: ModelConfig, query_points: torch.Tensor, grasp_center: torch.Tensor) -> None:
+        super().__init__()
+        self.config = config
+        c = config
+        if c.arch == "cgdf":
+            self.encoder = TriPlaneEncoder(hidden=c.vn_hidden, c_dim=c.c_dim, n_blocks=c.n_blocks,
+                                           k=c.knn, resolution=c.plane_resolution,
+                                           unet_depth=c.unet_depth, unet_width=c.unet_width)
+        else:
+            self.encoder = GlobalEncoder(hidden=c.vn_hidden, c_dim=c.c_dim, n_blocks=c.n_blocks, k=c.knn)
+        self.mlp = FeatureMLP(self.encoder.out_dim, c)
+        self.head = nn.Sequential(
+            nn.Linear(c.n_query_points * c.point_features, c.energy_hidden),
+            nn.LayerNorm(c.energy_hidden), nn.SiLU(), nn.Linear(c.energy_hidden, 1))
+        q = torch.as_tensor(query_points, dtype=torch.float32)
+        if q.shape != (c.n_query_points, 3):
+            raise ValueError(f"query_points: expected ({c.n_query_points}, 3), got {tuple(q.shape)}")
+        g = torch.as_tensor(grasp_center, dtype=torch.float32).reshape(3)
+        self.register_buffer("query_offsets", q - g)  # query points relative to the grasp centre
+        self.register_buffer("grasp_center", g)
+
+    @classmethod
+    def from_config(cls, config: ModelConfig) -> "GraspEnergyModel":
+        from cgdf import kin
+
+        gripper = kin.Gripper.named(config.gripper)
+        return cls(config, torch.as_tensor(gripper.query_points(config.n_query_points)),
+                   torch.as_tensor(gripper.grasp_center))
+
+    # --- coordinates --------------------------------------------------------------------
+
+    def to_net(self, points: torch.Tensor, center: torch.Tensor) -> torch.Tensor:
+        """Object-frame metres ``(B, M, 3)`` → network units (plane box = [-1, 1]³)."""
+        return (points - center.unsqueeze(1)) / self.config.plane_half_extent
+
+    # --- encoder ------------------------------------------------------------------------
+
+    def encode(self, cloud: torch.Tensor, center: torch.Tensor | None = None) -> ShapeLatent:
+        """Encodes clouds ``(B, N, 3)`` (m). Pass the full cloud's ``center`` when encoding a
+        part of it, so both share one frame."""
+        if cloud.ndim != 3 or cloud.shape[-1] != 3:
+            raise ValueError(f"cloud: expected shape (B, N, 3), got {tuple(cloud.shape)}")
+        if not torch.isfinite(cloud).all():
+            raise ValueError("cloud: non-finite coordinates")
+        center = frame_center(cloud) if center is None else center
+        return ShapeLatent(self.encoder(self.to_net(cloud, center)), center)
+
+    # --- per-point features -----------------------------------------------------------
+
+    def point_features(self, latent: ShapeLatent, points: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        """MLP outputs ``(B, M, point_features)`` at points ``(B, M, 3)`` (m), times ``(B, M)``."""
+        coords = self.to_net(points, latent.center)
+        if latent.features.ndim == 5:
+            lat = sample_planes(latent.features, coords)
+        else:
+            lat = latent.features.unsqueeze(1).expand(-1, coords.shape[1], -1)
+        return self.mlp(lat, coords, k)
+
+    def sdf(self, latent: ShapeLatent, points: torch.Tensor) -> torch.Tensor:
+        """Predicted signed distance ``(B, M)`` (m), read at the smallest noise level."""
+        k = points.new_zeros(points.shape[:2])
+        return self.point_features(latent, points, k)[..., 0] * self.config.sdf_clip
+
+    # --- energy -------------------------------------------------------------------------
+
+    def energy_at(self, latent: ShapeLatent, centers: torch.Tensor, rotations: torch.Tensor,
+                  k: torch.Tensor) -> torch.Tensor:
+        """Energy ``(B, G)`` of grasps given by their grasp centres ``(B, G, 3)`` (m) and
+        rotations ``(B, G, 3, 3)`` at diffusion times ``k (B, G)``."""
+        b, g = centers.shape[:2]
+        q = self.config.n_query_points
+        points = centers.unsqueeze(2) + torch.einsum("bgij,qj->bgqi", rotations, self.query_offsets)
+        kq = k.unsqueeze(-1).expand(b, g, q).reshape(b, g * q)
+        feats = self.point_features(latent, points.reshape(b, g * q, 3), kq)
+        return self.head(feats.reshape(b, g, -1)).squeeze(-1)
+
+    def energy(self, latent: ShapeLatent, poses: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        """Energy ``(B, G)`` of gripper poses ``(B, G, 4, 4)`` (object frame, m)."""
+        centers, rotations = pose_to_center_rotation(poses, self.grasp_center)
+        return self.energy_at(latent, centers, rotations, k)
+
+
+def pose_to_center_rotation(poses: torch.Tensor, grasp_center: torch.Tensor):
+    """``(…, 4, 4)`` gripper poses → grasp centres ``(…, 3)`` and rotations ``(…, 3, 3)``."""
+    r = poses[..., :3, :3]
+    return poses[..., :3, 3] + r @ grasp_center, r
+
+
+def center_rotation_to_pose(centers: torch.Tensor, rotations: torch.Tensor,
+                            grasp_center: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`pose_to_center_rotation`."""
+    h = torch.zeros(*centers.shape[:-1], 4, 4, dtype=centers.dtype, device=centers.device)
+    h[..., :3, :3] = rotations
+    h[..., :3, 3] = centers - rotations @ grasp_center
+    h[..., 3, 3] = 1
+    return h

@@ -1,0 +1,102 @@
+"""Tri-plane features: projecting per-point features onto the xy, xz and yz planes, the shared
+2-D U-Net that refines them, and a bilinear sampler that supports double backward.
+
+Coordinates here are network units: the object frame shifted and scaled so that the plane box
+is ``[-1, 1]³`` (see :meth:`cgdf.model.energy.GraspEnergyModel.to_net`).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+PLANES = ((0, 1), (0, 2), (1, 2))
+"""Coordinate pairs of the xy, xz and yz planes."""
+
+
+def cell_index(coords: torch.Tensor, resolution: int) -> torch.Tensor:
+    """Flat cell index ``(B, 3, N)`` of each point on each plane (points outside the box land in
+    the border cells)."""
+    u = ((coords + 1) * 0.5 * resolution).floor().clamp(0, resolution - 1).long()
+    return torch.stack([u[..., a] * resolution + u[..., b] for a, b in PLANES], dim=1)
+
+
+def scatter_to_planes(features: torch.Tensor, cells: torch.Tensor, resolution: int,
+                      reduce: str) -> torch.Tensor:
+    """Pools per-point features ``(B, C, N)`` into ``(B, 3, C, R*R)`` by ``"mean"`` or ``"amax"``;
+    empty cells are 0."""
+    b, c, n = features.shape
+    out = features.new_zeros(b, 3, c, resolution * resolution)
+    index = cells.unsqueeze(2).expand(b, 3, c, n)
+    src = features.unsqueeze(1).expand(b, 3, c, n)
+    return out.scatter_reduce(3, index, src, reduce=reduce, include_self=False)
+
+
+def gather_from_planes(planes: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
+    """The cell feature of each point, summed over planes: ``(B, 3, C, R*R) -> (B, C, N)``."""
+    b, _, c, _ = planes.shape
+    index = cells.unsqueeze(2).expand(b, 3, c, cells.shape[-1])
+    return torch.gather(planes, 3, index).sum(dim=1)
+
+
+def sample_planes(planes: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+    """Bilinear features of query points: ``planes (B, 3, C, R, R)``, ``coords (B, M, 3)`` →
+    ``(B, M, C)``, summed over the three planes.
+
+    Written with gathers and explicit weights (corners at cell centres, like
+    ``align_corners=False``; coordinates clamped to the box) because ``F.grid_sample`` has no
+    double backward, which the score loss needs.
+    """
+    b, _, c, r, _ = planes.shape
+    flat = planes.reshape(b, 3, c, r * r)
+    out = 0
+    for p, (i, j) in enumerate(PLANES):
+        x = ((coords[..., i] + 1) * 0.5 * r - 0.5).clamp(0, r - 1)
+        y = ((coords[..., j] + 1) * 0.5 * r - 0.5).clamp(0, r - 1)
+        x0 = x.detach().floor().clamp(max=r - 2)
+        y0 = y.detach().floor().clamp(max=r - 2)
+        wx, wy = x - x0, y - y0
+        x0, y0 = x0.long(), y0.long()
+        corners = 0
+        for dx, dy, w in ((0, 0, (1 - wx) * (1 - wy)), (1, 0, wx * (1 - wy)),
+                          (0, 1, (1 - wx) * wy), (1, 1, wx * wy)):
+            index = ((x0 + dx) * r + (y0 + dy)).unsqueeze(1).expand(b, c, -1)
+            corners = corners + torch.gather(flat[:, p], 2, index) * w.unsqueeze(1)
+        out = out + corners
+    return out.transpose(1, 2)
+
+
+class UNet(nn.Module):
+    """A small 2-D U-Net (two 3×3 convs per level, max-pool down, transposed conv up, concatenated
+    skips) shared by the three planes."""
+
+    def __init__(self, channels: int, depth: int = 3, width: int = 32) -> None:
+        super().__init__()
+        self.down = nn.ModuleList()
+        self.up = nn.ModuleList()
+        self.merge = nn.ModuleList()
+        c_in = channels
+        widths = [width * 2**d for d in range(depth)]
+        for w in widths:
+            self.down.append(_double_conv(c_in, w))
+            c_in = w
+        for w in reversed(widths[:-1]):
+            self.up.append(nn.ConvTranspose2d(c_in, w, 2, stride=2))
+            self.merge.append(_double_conv(2 * w, w))
+            c_in = w
+        self.out = nn.Conv2d(c_in, channels, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        skips = []
+        for k, block in enumerate(self.down):
+            x = block(x if k == 0 else F.max_pool2d(x, 2))
+            skips.append(x)
+        for up, merge, skip in zip(self.up, self.merge, reversed(skips[:-1])):
+            x = merge(torch.cat([up(x), skip], dim=1))
+        return self.out(x)
+
+
+def _double_conv(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(c_in, c_out, 3, padding=1), nn.ReLU(inplace=True),
+                         nn.Conv2d(c_out, c_out, 3, padding=1), nn.ReLU(inplace=True))

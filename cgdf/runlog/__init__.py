@@ -1,0 +1,1 @@
+"""Run logs: the sampler's MCAP and rerun sinks and the training loss log."""

@@ -1,0 +1,357 @@
+"""Training: denoising score matching + SDF, with an applied LR schedule, gradient clipping,
+periodic validation, MCAP loss logs and checkpoints that resume exactly.
+
+Every random choice of step ``s`` (which objects, their subsamples and rotation, the noise) is a
+function of ``(seed, s)``, so a resumed run takes the same next step as one never stopped.
+Data parallel under ``torchrun``: each rank takes its share of the step's objects and the
+gradients are averaged with ``torch.distributed.all_reduce`` (gloo on CPU, nccl on GPU).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import torch
+
+from cgdf.checkpoint import data_fingerprint, read_checkpoint, save_checkpoint
+from cgdf.data.torch_dataset import GraspDataset, SampleConfig
+from cgdf.diffusion.score import contrast_loss, denoising_loss, draw_noise, sdf_loss
+from cgdf.model import GraspEnergyModel, ModelConfig, pose_to_center_rotation
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 4000
+    batch_objects: int = 4
+    grasps_per_object: int = 32
+    cloud_points: int = 1000
+    sdf_points: int = 500
+    lr: float = 1e-3
+    warmup_steps: int = 100
+    min_lr_ratio: float = 0.05
+    weight_decay: float = 0.0
+    grad_clip: float = 1.0
+    sdf_weight: float = 1.0
+    negatives_per_object: int = 16
+    """Hard negatives per object (near misses that collide or are not antipodal; 0 = off)."""
+    negative_weight: float = 0.2
+    """Weight of ``softplus(E(good) − E(near miss))`` at the smallest noise level."""
+    val_every: int = 250
+    val_batches: int = 4
+    checkpoint_every: int = 250
+    max_minutes: float = 0.0
+    """Stop (with a checkpoint) after this wall time; 0 = no limit."""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            may_be_zero = f.name in ("weight_decay", "max_minutes", "seed", "warmup_steps",
+                                       "negatives_per_object", "negative_weight")
+            if not (value >= 0 if may_be_zero else value > 0):  # NaN fails both
+                raise ValueError(f"TrainConfig.{f.name} must be "
+                                 f"{'>= 0' if may_be_zero else 'positive'}, got {value}")
+
+    def sample_config(self) -> SampleConfig:
+        return SampleConfig(n_points=self.cloud_points, n_sdf=self.sdf_points,
+                            n_grasps=self.grasps_per_object,
+                            n_negatives=self.negatives_per_object if self.negative_weight else 0)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def lr_factor(step: int, c: TrainConfig) -> float:
+    """Linear warm-up, then cosine decay to ``min_lr_ratio``."""
+    if step < c.warmup_steps:
+        return (step + 1) / c.warmup_steps
+    t = min(1.0, (step - c.warmup_steps) / max(1, c.steps - c.warmup_steps))
+    return c.min_lr_ratio + (1 - c.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t))
+
+
+class _Distributed:
+    """Rank and world size under ``torchrun``; a single process otherwise."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.enabled = "WORLD_SIZE" in os.environ and int(os.environ["WORLD_SIZE"]) > 1
+        if self.enabled and not torch.distributed.is_initialized():
+            backend = "nccl" if device.type == "cuda" else "gloo"
+            torch.distributed.init_process_group(backend)
+        self.rank = torch.distributed.get_rank() if self.enabled else 0
+        self.world = torch.distributed.get_world_size() if self.enabled else 1
+
+    def average_gradients(self, model: torch.nn.Module) -> None:
+        if not self.enabled:
+            return
+        for p in model.parameters():
+            if p.grad is not None:
+                torch.distributed.all_reduce(p.grad)
+                p.grad /= self.world
+
+    def mean(self, values: dict[str, float]) -> dict[str, float]:
+        """Means over ranks of per-rank scalars (the losses of each rank's share)."""
+        if not self.enabled:
+            return values
+        t = torch.tensor(list(values.values()), dtype=torch.float64)
+        torch.distributed.all_reduce(t)
+        return dict(zip(values, (t / self.world).tolist()))
+
+    def broadcast(self, model: torch.nn.Module) -> None:
+        if self.enabled:
+            for t in model.state_dict().values():
+                torch.distributed.broadcast(t, 0)
+
+
+class Trainer:
+    """Owns the model, optimiser, schedule, data and logs of one run directory."""
+
+    def __init__(self, data: str | os.PathLike, out: str | os.PathLike, model_config: ModelConfig,
+                 config: TrainConfig, *, device: str = "cpu", resume: bool = False,
+                 rerun: str | None = None) -> None:
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.device = torch.device(device)
+        self.dist = _Distributed(self.device)
+        self.data_root = Path(data)
+        self.step = 0
+        self.history: list[dict] = []
+        payload = None
+        if resume:
+            payload = read_checkpoint(self.out / "last.pt", self.device)
+            model_config = ModelConfig.from_dict(payload["model_config"])
+            config = TrainConfig.from_dict({**payload["train_config"], "steps": config.steps,
+                                            "max_minutes": config.max_minutes})
+        if config.batch_objects % self.dist.world:
+            raise ValueError(f"batch_objects ({config.batch_objects}) must be a multiple of the "
+                             f"number of processes ({self.dist.world})")
+        self.config = config
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)  # the same initial weights for the same seed
+            self.model = GraspEnergyModel.from_config(model_config).to(self.device)
+        self.train_set = GraspDataset(data, "train", config=config.sample_config(), seed=config.seed)
+        self.val_set = _maybe_dataset(data, "val", config)
+        self.fingerprint = data_fingerprint(data, self.train_set.names)
+        self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
+                                           weight_decay=config.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
+            self.optimizer, lambda s: lr_factor(s, self.config))
+        if payload is not None:
+            self._restore(payload)
+        self.dist.broadcast(self.model)
+        self.log = None
+        if self.dist.rank == 0:
+            from cgdf.runlog.json_log import JsonMcapLog
+
+            name = f"train-{int(time.time())}.mcap" if resume else "train.mcap"
+            self.log = JsonMcapLog(self.out / name, metadata={
+                "model_config": model_config.to_dict(), "train_config": asdict(config),
+                "data": str(self.data_root), "data_fingerprint": self.fingerprint,
+                "resumed_at": self.step})
+        self.rerun = _RerunLosses(rerun) if rerun and self.dist.rank == 0 else None
+
+    # --- one step ---------------------------------------------------------------------
+
+    def batch_indices(self, step: int) -> list[int]:
+        """All objects of ``step`` (every rank computes the same list): epochs are seeded
+        permutations of the training set."""
+        n = len(self.train_set)
+        b = self.config.batch_objects
+        per_epoch = max(1, n // b)
+        epoch, pos = divmod(step, per_epoch)
+        g = torch.Generator().manual_seed(self.config.seed * 1_000_003 + epoch)
+        perm = torch.randperm(n, generator=g).tolist()
+        if n < b:
+            perm = (perm * math.ceil(b / n))[:b]
+        self.train_set.set_epoch(epoch)
+        return perm[pos * b:(pos + 1) * b]
+
+    def losses(self, items: list[dict], generator: torch.Generator,
+               share: bool = True) -> dict[str, torch.Tensor]:
+        """Losses on this rank's share of ``items`` (the step's objects; all of them when
+        ``share`` is false), with the noise of the whole step drawn first so the share does not
+        change what each object sees."""
+        k, z = draw_noise(len(items), self.config.grasps_per_object, generator, self.device)
+        if share:
+            part = slice(self.dist.rank, None, self.dist.world)
+            items, k, z = items[part], k[part], z[part]
+        keys = ("points", "sdf_points", "sdf", "grasps") + (("negatives",) if "negatives" in items[0] else ())
+        batch = {key: torch.stack([it[key] for it in items]).to(self.device) for key in keys}
+        latent = self.model.encode(batch["points"])
+        centers, rotations = pose_to_center_rotation(batch["grasps"], self.model.grasp_center)
+        out = {"score": denoising_loss(self.model, latent, centers, rotations, k, z),
+               "sdf": sdf_loss(self.model, latent, batch["sdf_points"], batch["sdf"])}
+        total = out["score"] + self.config.sdf_weight * out["sdf"]
+        if "negatives" in batch:
+            out["negative"] = contrast_loss(self.model, latent, batch["grasps"], batch["negatives"])
+            total = total + self.config.negative_weight * out["negative"]
+        out["total"] = total
+        return out
+
+    def train_step(self) -> dict[str, float]:
+        self.model.train()
+        items = [self.train_set[i] for i in self.batch_indices(self.step)]
+        g = torch.Generator(device=self.device).manual_seed(self.config.seed * 7919 + self.step)
+        losses = self.losses(items, g)
+        self.optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        self.dist.average_gradients(self.model)
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
+        self.optimizer.step()
+        self.scheduler.step()
+        self.step += 1
+        out = self.dist.mean({k: v.item() for k, v in losses.items()})
+        out.update(grad_norm=grad_norm.item(), lr=self.optimizer.param_groups[0]["lr"])
+        return out
+
+    def validate(self) -> dict[str, float]:
+        """Mean losses on the validation objects with fixed noise (comparable across steps);
+        every rank computes the same numbers."""
+        if self.val_set is None:
+            return {}
+        self.model.eval()
+        totals: dict[str, float] = {}
+        n = min(len(self.val_set), self.config.val_batches * self.config.batch_objects)
+        b = self.config.batch_objects
+        count = 0
+        for start in range(0, n, b):
+            items = [self.val_set[i] for i in range(start, min(n, start + b))]
+            g = torch.Generator(device=self.device).manual_seed(12345 + start)
+            for k, v in self.losses(items, g, share=False).items():
+                totals[k] = totals.get(k, 0.0) + v.item()
+            count += 1
+        return {f"val_{k}": v / count for k, v in totals.items()}
+
+    # --- the loop ---------------------------------------------------------------------
+
+    def run(self, progress: bool = True, until: int | None = None) -> dict:
+        """Trains to ``config.steps`` (or stops after step ``until``, as an interruption would),
+        checkpointing on the way and at the end."""
+        start = time.perf_counter()
+        limit = self.config.max_minutes * 60
+        stop = self.config.steps if until is None else min(until, self.config.steps)
+        bar = _Bar(progress and self.dist.rank == 0, self.config.steps, self.step)
+        last: dict[str, float] = {}
+        stopped_by_time = False
+        try:
+            with bar:
+                while self.step < stop:
+                    last = self._one_step()
+                    bar.update(self.step, last)
+                    if limit and time.perf_counter() - start > limit:
+                        stopped_by_time = True
+                        break
+        except BaseException:
+            self.close()  # the log keeps every finished step; the last checkpoint stands
+            raise
+        self.save()
+        if self.step >= self.config.steps or stopped_by_time:
+            self.close()
+        return {"step": self.step, "minutes": (time.perf_counter() - start) / 60, **last}
+
+    def _one_step(self) -> dict[str, float]:
+        """A training step, with its logs, validation and checkpoint when due."""
+        last = self.train_step()
+        self._log("/train", last)
+        if self.step % self.config.val_every == 0 or self.step == self.config.steps:
+            val = self.validate()
+            if val:
+                self._log("/val", val)
+                self.history.append({"step": self.step, **val})
+            last.update(val)
+        if self.step % self.config.checkpoint_every == 0:
+            self.save()
+        return last
+
+    def close(self) -> None:
+        """Finishes the loss logs (``run`` does this when training ends)."""
+        if self.log is not None:
+            self.log.close()
+        if self.rerun is not None:
+            self.rerun.close()
+
+    def _log(self, topic: str, record: dict) -> None:
+        if self.log is not None:
+            self.log.log(topic, self.step, record)
+        if self.rerun is not None:
+            self.rerun.log(topic, self.step, record)
+
+    def save(self) -> None:
+        """``last.pt`` (everything to resume) and ``model.pt`` (weights, config, fingerprint)."""
+        if self.dist.rank != 0:
+            return
+        meta = {"train_config": asdict(self.config), "data_fingerprint": self.fingerprint,
+                "step": self.step, "val_history": self.history}
+        save_checkpoint(self.out / "model.pt", self.model, extra=meta)
+        save_checkpoint(self.out / "last.pt", self.model, extra={
+            **meta, "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict()})
+        (self.out / "history.json").write_text(json.dumps(self.history, indent=1))
+
+    def _restore(self, payload: dict) -> None:
+        if payload.get("data_fingerprint") != self.fingerprint:
+            raise ValueError(f"{self.out}/last.pt was trained on other data "
+                             f"(fingerprint {payload.get('data_fingerprint')} != {self.fingerprint})")
+        self.model.load_state_dict(payload["model"])
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.scheduler.load_state_dict(payload["scheduler"])
+        self.step = int(payload["step"])
+        self.history = list(payload.get("val_history", []))
+
+
+def _maybe_dataset(data, split: str, config: TrainConfig) -> GraspDataset | None:
+    try:
+        return GraspDataset(data, split, config=config.sample_config(), seed=config.seed + 1)
+    except ValueError:
+        return None  # an empty split
+
+
+class _Bar:
+    def __init__(self, enabled: bool, total: int, done: int) -> None:
+        self.enabled, self.total, self.done = enabled, total, done
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+            self._p = Progress("[bold]training", BarColumn(), MofNCompleteColumn(),
+                               TimeRemainingColumn(), "{task.description}")
+            self._p.__enter__()
+            self._task = self._p.add_task("", total=self.total, completed=self.done)
+        return self
+
+    def update(self, step: int, losses: dict) -> None:
+        if self.enabled:
+            text = " ".join(f"{k} {v:.4f}" for k, v in losses.items()
+                            if k in ("score", "sdf", "val_score", "val_sdf"))
+            self._p.update(self._task, completed=step, description=text)
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self._p.__exit__(*exc)
+
+
+class _RerunLosses:
+    """Loss curves to a rerun ``.rrd`` file on a ``train_step`` timeline."""
+
+    def __init__(self, path: str) -> None:
+        import rerun as rr
+
+        self.rr = rr
+        self.stream = rr.RecordingStream("cgdf_train")
+        self.stream.save(path)
+
+    def log(self, topic: str, step: int, record: dict) -> None:
+        self.stream.set_time("train_step", sequence=step)
+        for k, v in record.items():
+            self.stream.log(f"{topic}/{k}", self.rr.Scalars(float(v)))
+
+    def close(self) -> None:
+        self.stream.flush()
+        self.stream.disconnect()  # writes the file's footer

@@ -1,0 +1,44 @@
+"""A two-object dataset (a procedural chair and a bar) and a tiny model config for the model and
+training tests."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cgdf.data.labelling import LabelConfig
+from cgdf.data.make import ObjectSpec, make_dataset
+from cgdf.model import ModelConfig
+
+TINY = ModelConfig(n_query_points=8, vn_hidden=8, c_dim=6, n_blocks=2, knn=8,
+                   plane_resolution=16, unet_depth=2, unet_width=8, mlp_hidden=32, mlp_layers=3,
+                   energy_hidden=32, time_features=8)
+"""Seconds per hundred steps on a CPU; big enough to fit one object."""
+
+FAST = LabelConfig(target_pairs=120, points_per_cell=600, max_rounds=3)
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tmp_path_factory) -> Path:
+    """Two objects, both in ``train``; ``val`` and ``test`` hold one each."""
+    root = tmp_path_factory.mktemp("tiny_data")
+    specs = [ObjectSpec("chair_000000", "chair", 11), ObjectSpec("stool_000001", "stool", 12)]
+    make_dataset(root, specs, config=FAST, progress=False)
+    names = [s.name for s in specs]
+    (root / "split.json").write_text(json.dumps(
+        {"train": names, "val": names[:1], "test": names[1:], "test_category": []}))
+    return root
+
+
+@pytest.fixture(scope="session")
+def chair_only(tiny_data, tmp_path_factory) -> Path:
+    """The chair of :func:`tiny_data` alone, as a dataset of its own."""
+    root = tmp_path_factory.mktemp("chair_only")
+    (root / "grasps").mkdir()
+    (root / "grasps" / "chair_000000.h5").symlink_to(tiny_data / "grasps" / "chair_000000.h5")
+    names = ["chair_000000"]
+    (root / "split.json").write_text(json.dumps(
+        {"train": names, "val": names, "test": names, "test_category": []}))
+    return root

@@ -1,0 +1,133 @@
+"""Model pieces: shapes, vector-neuron equivariance, the double-backward plane sampler, the
+gripper query points, the network frame and the score by autograd."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from cgdf import kin
+from cgdf.diffusion.score import energy_and_score, hat, random_rotations, sigma, so3_exp
+from cgdf.model import GraspEnergyModel, preset
+from cgdf.model.planes import sample_planes
+from cgdf.model.vn import VNLeakyReLU, VNLinear, VNResnetBlock
+from tests.model.conftest import TINY
+
+
+def _cloud(b=2, n=200, half=(0.4, 0.3, 0.5), seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.rand(b, n, 3, generator=g) * 2 - 1) * torch.tensor(half)
+
+
+@pytest.mark.parametrize("arch", ["cgdf", "se3diff"])
+def test_shapes_of_latent_energy_and_sdf(arch):
+    model = GraspEnergyModel.from_config(replace(TINY, arch=arch))
+    cloud = _cloud()
+    latent = model.encode(cloud)
+    f = 3 * TINY.c_dim
+    r = TINY.plane_resolution
+    assert latent.features.shape == ((2, 3, f, r, r) if arch == "cgdf" else (2, f))
+    poses = torch.eye(4).repeat(2, 5, 1, 1)
+    assert model.energy(latent, poses, torch.full((2, 5), 0.3)).shape == (2, 5)
+    assert model.sdf(latent, cloud[:, :7]).shape == (2, 7)
+
+
+def test_encode_rejects_bad_clouds():
+    model = GraspEnergyModel.from_config(TINY)
+    with pytest.raises(ValueError, match=r"expected shape \(B, N, 3\)"):
+        model.encode(torch.zeros(10, 3))
+    bad = _cloud()
+    bad[0, 3, 1] = float("nan")
+    with pytest.raises(ValueError, match="non-finite"):
+        model.encode(bad)
+
+
+def test_vector_neuron_layers_are_rotation_equivariant():
+    torch.manual_seed(0)
+    x = torch.randn(2, 6, 3, 50)
+    rot = random_rotations((1,), torch.Generator().manual_seed(1))[0]
+    rotate = lambda t: torch.einsum("ij,bcjn->bcin", rot, t)  # noqa: E731
+    for layer in (VNLinear(6, 4), VNLeakyReLU(6), VNResnetBlock(6, 5)):
+        assert torch.allclose(layer(rotate(x)), rotate(layer(x)), atol=1e-5), type(layer).__name__
+
+
+def test_plane_sampler_supports_double_backward():
+    g = torch.Generator().manual_seed(0)
+    planes = torch.randn(1, 3, 2, 5, 5, dtype=torch.float64, generator=g, requires_grad=True)
+    coords = (torch.rand(1, 4, 3, dtype=torch.float64, generator=g) * 1.6 - 0.8).requires_grad_()
+    assert torch.autograd.gradcheck(sample_planes, (planes, coords))
+    assert torch.autograd.gradgradcheck(sample_planes, (planes, coords))
+
+
+def test_plane_sampler_interpolates_cell_centres():
+    r = 4
+    planes = torch.zeros(1, 3, 1, r, r)
+    planes[0, 0, 0, 1, 2] = 1.0  # xy plane, x cell 1, y cell 2
+    centre = lambda i: (i + 0.5) / r * 2 - 1  # noqa: E731
+    at = torch.tensor([[[centre(1), centre(2), 0.0], [centre(1.5), centre(2), 0.0]]])
+    values = sample_planes(planes, at)[0, :, 0]
+    assert torch.allclose(values, torch.tensor([1.0, 0.5]))
+
+
+def test_query_points_are_the_grippers_own():
+    model = GraspEnergyModel.from_config(TINY)
+    gripper = kin.Gripper.named("da2")
+    expected = gripper.query_points(TINY.n_query_points) - gripper.grasp_center
+    assert np.allclose(model.query_offsets.numpy(), expected, atol=1e-6)
+    with pytest.raises(ValueError, match=r"query_points: expected \(8, 3\)"):
+        GraspEnergyModel(TINY, torch.zeros(5, 3), torch.zeros(3))
+
+
+def test_a_one_metre_object_fits_inside_the_planes():
+    model = GraspEnergyModel.from_config(TINY)
+    cloud = _cloud(half=(0.5, 0.5, 0.5)) + torch.tensor([3.0, -2.0, 0.7])  # far from the origin
+    latent = model.encode(cloud)
+    coords = model.to_net(cloud, latent.center)
+    assert coords.abs().max() <= 0.5 / TINY.plane_half_extent + 1e-6 < 1
+
+
+def test_score_is_the_tangent_gradient_of_the_energy():
+    """Autograd's score equals finite differences of E along c + L·v_t and Exp(v_ω)·R."""
+    torch.manual_seed(0)
+    model = GraspEnergyModel.from_config(TINY).double()
+    latent = model.encode(_cloud(b=1).double())
+    c = torch.tensor([[[0.05, -0.02, 0.1]]], dtype=torch.float64)
+    r = random_rotations((1, 1), torch.Generator().manual_seed(3)).double()
+    k = torch.full((1, 1), 0.2, dtype=torch.float64)
+    _, grad = energy_and_score(model, latent, c, r, k)
+    unit, h = TINY.translation_unit, 1e-6
+    numeric = []
+    for i in range(6):
+        v = torch.zeros(6, dtype=torch.float64)
+        v[i] = h
+        plus = model.energy_at(latent, c + unit * v[:3], so3_exp(v[3:]) @ r, k)
+        minus = model.energy_at(latent, c - unit * v[:3], so3_exp(-v[3:]) @ r, k)
+        numeric.append(((plus - minus) / (2 * h)).item())
+    assert np.allclose(grad[0, 0].numpy(), numeric, rtol=1e-4, atol=1e-7)
+
+
+def test_so3_exp_matches_the_kinematics_core():
+    w = torch.tensor([[0.3, -1.2, 0.5], [1e-6, 0.0, 2e-6], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    ours = so3_exp(w).numpy()
+    xi = np.concatenate([np.zeros((3, 3)), w.numpy()], axis=1)
+    assert np.allclose(ours, kin.se3_exp(xi)[:, :3, :3], atol=1e-12)
+    assert torch.allclose(hat(w) @ w.unsqueeze(-1), torch.zeros(3, 3, 1, dtype=torch.float64))
+
+
+def test_noise_schedule_values():
+    s = sigma(torch.tensor([1e-3, 0.5, 1.0]))
+    assert np.allclose(s.numpy(), [0.0316, 0.601, 0.736], atol=1e-3)
+
+
+def test_presets_have_the_stated_sizes():
+    count = lambda c: sum(p.numel() for p in GraspEnergyModel.from_config(c).parameters())  # noqa: E731
+    small, paper = count(preset("small")), count(preset("paper"))
+    assert small < 2_000_000 < 20_000_000 < paper
+    assert count(preset("small", "se3diff")) < small  # no U-Net
+    with pytest.raises(ValueError, match="config: expected one of"):
+        preset("huge")
+    with pytest.raises(ValueError, match="arch: expected one of"):
+        preset("small", "pointnet")

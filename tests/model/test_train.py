@@ -1,0 +1,211 @@
+"""Training: the loss goes down, resuming is exact, a short fit ranks dataset grasps below random
+poses, checkpoints are validated, and two gloo processes take the same steps as one."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from cgdf.checkpoint import CheckpointError, data_fingerprint, load_model, read_checkpoint
+from cgdf.runlog.json_log import read_json_log
+from cgdf.train import TrainConfig, Trainer, lr_factor
+from tests.model.conftest import TINY
+
+QUICK = TrainConfig(steps=4, batch_objects=2, grasps_per_object=8, cloud_points=256,
+                    sdf_points=128, lr=3e-3, warmup_steps=2, val_every=1000, val_batches=1,
+                    checkpoint_every=1000, seed=5)
+
+
+def _state(path: Path) -> dict:
+    return read_checkpoint(path)["model"]
+
+
+def test_a_few_steps_lower_the_validation_loss(tiny_data, tmp_path):
+    trainer = Trainer(tiny_data, tmp_path, TINY, replace(QUICK, steps=40))
+    before = trainer.validate()
+    trainer.run(progress=False)
+    after = trainer.validate()
+    assert after["val_total"] < before["val_total"]
+    assert after["val_sdf"] < before["val_sdf"]
+
+
+def test_resume_takes_the_same_next_steps_as_an_uninterrupted_run(tiny_data, tmp_path):
+    Trainer(tiny_data, tmp_path / "straight", TINY, QUICK).run(progress=False)
+    stopped = Trainer(tiny_data, tmp_path / "stopped", TINY, QUICK)
+    stopped.run(progress=False, until=2)
+    stopped.close()
+    resumed = Trainer(tiny_data, tmp_path / "stopped", TINY, QUICK, resume=True)
+    assert resumed.step == 2
+    resumed.run(progress=False)
+    a, b = _state(tmp_path / "straight" / "model.pt"), _state(tmp_path / "stopped" / "model.pt")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    first = Trainer(tiny_data, tmp_path / "other-seed", TINY, replace(QUICK, seed=6))
+    first.run(progress=False)
+    c = _state(tmp_path / "other-seed" / "model.pt")
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def test_run_directory_holds_logs_and_a_loadable_model(tiny_data, tmp_path):
+    config = replace(QUICK, steps=3, val_every=3)
+    result = Trainer(tiny_data, tmp_path, TINY, config).run(progress=False)
+    assert result["step"] == 3
+    log = read_json_log(tmp_path / "train.mcap")
+    assert [r["step"] for r in log["/train"]] == [1, 2, 3]
+    assert {"score", "sdf", "total", "grad_norm", "lr"} <= log["/train"][0].keys()
+    assert [r["step"] for r in log["/val"]] == [3]
+    model, meta = load_model(tmp_path / "model.pt")
+    assert not model.training
+    assert model.config == TINY
+    assert meta["data_fingerprint"] == data_fingerprint(tiny_data, ["chair_000000", "stool_000001"])
+    assert json.loads((tmp_path / "history.json").read_text())[0]["step"] == 3
+
+
+def test_learning_rate_schedule_is_applied(tiny_data, tmp_path):
+    config = replace(QUICK, steps=6, warmup_steps=2, min_lr_ratio=0.1)
+    Trainer(tiny_data, tmp_path, TINY, config).run(progress=False)
+    lrs = [r["lr"] for r in read_json_log(tmp_path / "train.mcap")["/train"]]
+    expected = [config.lr * lr_factor(s, config) for s in range(1, 7)]
+    assert lrs == pytest.approx(expected)
+    assert lrs[1] == pytest.approx(config.lr) and lrs[-1] == pytest.approx(config.lr * 0.1)
+
+
+def test_short_fit_ranks_dataset_grasps_below_random_poses(chair_only, tmp_path):
+    import numpy as np
+
+    from cgdf.data.grasp_file import read_grasp_file
+    from cgdf.data.labelling import sample_surface
+    from cgdf.data.torch_dataset import good_single_grasps
+    from cgdf.eval.model_quality import _auc_against_random
+
+    config = replace(QUICK, steps=300, grasps_per_object=32, warmup_steps=10)
+    trainer = Trainer(chair_only, tmp_path, TINY, config)
+    f = read_grasp_file(chair_only / "grasps" / "chair_000000.h5")
+    cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, 256, np.random.default_rng(0))
+    cloud = torch.as_tensor(cloud, dtype=torch.float32).unsqueeze(0)
+    good = good_single_grasps(f, 0.5)
+    trainer.model.eval()
+    untrained = _auc_against_random(trainer.model, cloud, good, 200, seed=0)
+    trainer.run(progress=False)
+    trained = _auc_against_random(trainer.model, cloud, good, 200, seed=0)
+    assert trained > 0.65 and trained > untrained + 0.1, (untrained, trained)
+
+
+def test_resume_on_other_data_is_refused(tiny_data, tmp_path):
+    Trainer(tiny_data, tmp_path, TINY, replace(QUICK, steps=1)).run(progress=False)
+    payload = read_checkpoint(tmp_path / "last.pt")
+    payload["data_fingerprint"] = "0" * 16
+    torch.save(payload, tmp_path / "last.pt")
+    with pytest.raises(ValueError, match="trained on other data"):
+        Trainer(tiny_data, tmp_path, TINY, QUICK, resume=True)
+
+
+class _Foreign:
+    """An arbitrary pickled object: what ``weights_only=True`` exists to refuse."""
+
+
+def test_bad_checkpoints_are_rejected_clearly(tiny_data, tmp_path):
+    Trainer(tiny_data, tmp_path, TINY, replace(QUICK, steps=1)).run(progress=False)
+    good = tmp_path / "model.pt"
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        load_model(tmp_path / "missing.pt")
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_model(garbage)
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_model(truncated)
+    foreign = tmp_path / "tensor.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(CheckpointError, match="not a CGDF checkpoint"):
+        load_model(foreign)
+    mismatched = tmp_path / "mismatched.pt"
+    payload = read_checkpoint(good)
+    payload["model_config"] = {**payload["model_config"], "mlp_hidden": 48}
+    torch.save(payload, mismatched)
+    with pytest.raises(CheckpointError, match="does not match the model it describes"):
+        load_model(mismatched)
+    pickled = tmp_path / "pickled.pt"
+    torch.save({"format": "cgdf-checkpoint-1", "obj": _Foreign()}, pickled)
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_model(pickled)  # weights_only refuses arbitrary objects
+
+
+def test_bad_train_configs_are_rejected():
+    with pytest.raises(ValueError, match="TrainConfig.batch_objects must be positive"):
+        TrainConfig(batch_objects=0)
+    with pytest.raises(ValueError, match="TrainConfig.lr must be positive"):
+        TrainConfig(lr=float("nan"))
+
+
+GLOO_SCRIPT = textwrap.dedent("""
+    import sys
+    from dataclasses import replace
+    from cgdf.train import Trainer
+    from tests.model.conftest import TINY
+    from tests.model.test_train import QUICK
+    Trainer(sys.argv[1], sys.argv[2], TINY, replace(QUICK, steps=3)).run(progress=False)
+""")
+
+
+def test_two_gloo_processes_take_the_same_steps_as_one(tiny_data, tmp_path):
+    script = tmp_path / "train_tiny.py"
+    script.write_text(GLOO_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2]),
+           "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+           "--master_port", "29517", str(script), str(tiny_data), str(tmp_path / "gloo")]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    Trainer(tiny_data, tmp_path / "single", TINY, replace(QUICK, steps=3)).run(progress=False)
+    a, b = _state(tmp_path / "gloo" / "model.pt"), _state(tmp_path / "single" / "model.pt")
+    assert all(torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4) for k in a)
+    losses_gloo = read_json_log(tmp_path / "gloo" / "train.mcap")["/train"]
+    losses_single = read_json_log(tmp_path / "single" / "train.mcap")["/train"]
+    assert [r["total"] for r in losses_gloo] == pytest.approx([r["total"] for r in losses_single],
+                                                              rel=1e-4)
+
+
+def test_train_and_model_quality_commands(tiny_data, tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    from cgdf.cli import main
+
+    out, rrd = tmp_path / "run", tmp_path / "losses.rrd"
+    assert main(["train", "--data", str(tiny_data), "--out", str(out), "--steps", "2",
+                 "--batch-objects", "2", "--grasps-per-object", "4", "--device", "cpu",
+                 "--rerun", str(rrd), "--no-progress"]) == 0
+    assert "cgdf model-quality" in capsys.readouterr().out
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(rrd)).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/train/score"] == 2 and rows["/train/sdf"] == 2
+    report = tmp_path / "quality.json"
+    assert main(["model-quality", str(out / "model.pt"), "--data", str(tiny_data),
+                 "--split", "test", "--n-grasps", "6", "--json", str(report)]) == 0
+    result = json.loads(report.read_text())
+    assert result["summary"]["objects"] == 1
+    assert 0.0 <= result["summary"]["success"] <= 1.0
+    assert result["objects"][0]["name"] == "stool_000001"
+    assert "success" in capsys.readouterr().out
+
+
+def test_train_command_reports_bad_input(tmp_path, capsys):
+    from cgdf.cli import main
+
+    assert main(["train", "--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "r")]) == 2
+    assert "no split file" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00" * 10)
+    assert main(["model-quality", str(bad), "--data", str(tmp_path)]) == 2
+    assert "not a readable checkpoint" in capsys.readouterr().err
