@@ -30,6 +30,15 @@ def data_fingerprint(root: str | os.PathLike, names: list[str]) -> str:
     return h.hexdigest()[:16]
 
 
+def model_hash(path: str | os.PathLike) -> str:
+    """A short hash of a checkpoint file's bytes (run logs record which model made them)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
 def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *, extra: dict | None = None) -> Path:
     """Writes atomically (temporary file, then rename)."""
     path = Path(path)

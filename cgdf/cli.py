@@ -28,7 +28,65 @@ def make_parser() -> argparse.ArgumentParser:
     geo.set_defaults(func=_geometry_demo)
     _add_dataset(sub)
     _add_train(sub)
+    _add_sample(sub)
     return parser
+
+
+def _add_sample(sub) -> None:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    sample = sub.add_parser("sample", formatter_class=fmt,
+                            help="sample grasps on target regions, logging every step to MCAP")
+    sample.add_argument("input", metavar="MESH",
+                        help="mesh (OBJ/STL/PLY/GLB), grasp file (.h5) or point cloud (.npy/.ply)")
+    _sampling_arguments(sample, model_required=True)
+    sample.add_argument("--out", required=True, help="run log (.mcap); grasps go beside it (.h5)")
+    where = sample.add_mutually_exclusive_group()
+    where.add_argument("--regions", type=int, default=2, metavar="K",
+                       help="K random regions (farthest-point seeds, k nearest points)")
+    where.add_argument("--region-file", help="regions as JSON: {\"regions\": [...]}")
+    where.add_argument("--unconstrained", action="store_true", help="no regions: the whole object")
+    sample.add_argument("--region-size", type=int, default=100,
+                        help="points per random region (of the 1000-point cloud)")
+    sample.add_argument("--rerun", metavar="FILE.rrd", help="also save a rerun recording")
+    sample.add_argument("--spawn", action="store_true", help="also stream to a rerun viewer")
+    sample.set_defaults(func=_sample)
+    demo = sub.add_parser("demo", formatter_class=fmt,
+                          help="the main job: two arms on a procedural chair with the shipped model")
+    _sampling_arguments(demo, model_required=False)
+    demo.add_argument("--out", default="cgdf-demo", help="directory for run.mcap and run.rrd")
+    demo.set_defaults(func=_demo)
+
+
+def _sampling_arguments(p, *, model_required: bool) -> None:
+    from cgdf.sampling.models import DEFAULT_MODEL
+
+    p.add_argument("--model", required=model_required, default=None if model_required else
+                   str(DEFAULT_MODEL), help="checkpoint (model.pt)")
+    p.add_argument("--n-grasps", type=int, default=300, help="grasps per region")
+    p.add_argument("--guidance", default="part", choices=("part", "naive"),
+                   help="part-guided (max of both energies) or naive (region only, then filter)")
+    p.add_argument("--threshold", type=float, default=None,
+                   help="energy threshold delta (default: the checkpoint's calibrated value)")
+    p.add_argument("--reject-collisions", action="store_true",
+                   help="drop grasps the exact mesh says collide before assembling arm sets")
+    p.add_argument("--marker-every", type=int, default=1,
+                   help="log gripper markers every N steps (exact state is logged every step)")
+    p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
+    p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _sample(args: argparse.Namespace) -> int:
+    from cgdf.sampling.cli_run import run_from_args
+
+    return run_from_args(args)
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from cgdf.sampling.cli_run import demo_from_args
+
+    return demo_from_args(args)
 
 
 def _add_train(sub) -> None:
@@ -246,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError) as exc:  # includes our region/checkpoint errors
         command = " ".join(filter(None, [args.command, getattr(args, "dataset_command", None)]))
         print(f"cgdf {command}: error: {exc}", file=sys.stderr)
         return 2

@@ -122,6 +122,7 @@ class Trainer:
         self.data_root = Path(data)
         self.step = 0
         self.history: list[dict] = []
+        self.threshold: float | None = None
         payload = None
         if resume:
             payload = read_checkpoint(self.out / "last.pt", self.device)
@@ -250,8 +251,11 @@ class Trainer:
         except BaseException:
             self.close()  # the log keeps every finished step; the last checkpoint stands
             raise
+        finished = self.step >= self.config.steps or stopped_by_time
+        if finished:
+            self.threshold = calibrate_threshold(self.model, self.val_set or self.train_set)
         self.save()
-        if self.step >= self.config.steps or stopped_by_time:
+        if finished:
             self.close()
         return {"step": self.step, "minutes": (time.perf_counter() - start) / 60, **last}
 
@@ -288,6 +292,8 @@ class Trainer:
             return
         meta = {"train_config": asdict(self.config), "data_fingerprint": self.fingerprint,
                 "step": self.step, "val_history": self.history}
+        if self.threshold is not None:
+            meta["energy_threshold"] = self.threshold
         save_checkpoint(self.out / "model.pt", self.model, extra=meta)
         save_checkpoint(self.out / "last.pt", self.model, extra={
             **meta, "optimizer": self.optimizer.state_dict(),
@@ -303,6 +309,26 @@ class Trainer:
         self.scheduler.load_state_dict(payload["scheduler"])
         self.step = int(payload["step"])
         self.history = list(payload.get("val_history", []))
+
+
+def calibrate_threshold(model: GraspEnergyModel, dataset: GraspDataset, *, max_objects: int = 16,
+                        quantile: float = 0.9) -> float:
+    """The energy threshold δ for naive sampling and kept shares: the ``quantile`` of the
+    energies (at ``k_min``) of the dataset's good grasps on up to ``max_objects`` objects, so that
+    about nine in ten grasps like the training ones pass."""
+    from cgdf.diffusion.schedule import K_MIN
+
+    model.eval()
+    energies = []
+    device = next(model.parameters()).device
+    with torch.no_grad():
+        for i in range(min(len(dataset), max_objects)):
+            item = dataset[i]
+            latent = model.encode(item["points"].unsqueeze(0).to(device))
+            poses = item["grasps"].unsqueeze(0).to(device)
+            k = torch.full(poses.shape[:2], K_MIN, device=device)
+            energies.append(model.energy(latent, poses, k).flatten().cpu())
+    return float(torch.quantile(torch.cat(energies), quantile))
 
 
 def _maybe_dataset(data, split: str, config: TrainConfig) -> GraspDataset | None:

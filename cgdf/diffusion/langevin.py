@@ -43,7 +43,8 @@ class LangevinSchedule:
 
 @dataclass
 class StepState:
-    """What one sampler step produced (passed to ``on_step``)."""
+    """The grasps entering one outer step, with the energy and gradient norm there and the
+    step's noise level and step size (passed to ``on_step`` before the step moves them)."""
 
     step: int
     k: float
@@ -76,20 +77,20 @@ def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor
              generator: torch.Generator | None = None,
              on_step: Callable[[StepState], None] | None = None):
     """Runs the schedule from the given grasps; returns final centres, rotations and energies
-    at ``k_min``."""
+    at ``k_min``. ``on_step`` sees each outer step's starting state."""
     c, r = centers.detach(), rotations.detach()
     for t, (k, step, noise) in enumerate(schedule.phases()):
         kk = torch.full(c.shape[:2], k, device=c.device)
-        for _ in range(schedule.inner_steps):
+        for inner in range(schedule.inner_steps):
             e, grad = energy_fn(c, r, kk)
+            if inner == 0 and on_step is not None:  # the state entering step t, exactly
+                on_step(StepState(t, k, step, c, r, e.detach(), grad.detach().norm(dim=-1)))
             delta = -0.5 * step * grad
             if noise > 0:
                 delta = delta + (step**0.5) * noise * torch.randn(grad.shape, generator=generator,
                                                                  device=c.device)
             c = (c + unit * delta[..., :3]).detach()
             r = (so3_exp(delta[..., 3:]) @ r).detach()
-        if on_step is not None:
-            on_step(StepState(t, k, step, c, r, e.detach(), grad.detach().norm(dim=-1)))
     kk = torch.full(c.shape[:2], K_MIN, device=c.device)
     e, _ = energy_fn(c, r, kk)
     return c, r, e.detach()

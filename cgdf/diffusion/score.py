@@ -1,5 +1,5 @@
-"""SE(3) denoising score matching: the noise schedule, grasp perturbation, the score by autograd,
-and the training loss.
+"""SE(3) denoising score matching: grasp perturbation, the score by autograd, and the training
+losses.
 
 Convention (one for loss and sampler): a grasp is its grasp centre ``c`` (m) and rotation ``R``;
 the diffusion runs on R³ × SO(3) with tangent ``v = [v_t, v_ω]``, acting as
@@ -11,20 +11,10 @@ gripper about its own grasp centre, not about the object origin. The score is
 
 from __future__ import annotations
 
-import math
-
 import torch
 
+from cgdf.diffusion.schedule import K_MIN, SCHEDULE_BASE, sigma  # noqa: F401 (re-exported)
 from cgdf.model.energy import GraspEnergyModel, ShapeLatent
-
-SCHEDULE_BASE = 0.5
-"""``s`` of the SE3DiF schedule ``σ(k) = sqrt((s^(2k) - 1) / (2 ln s))``."""
-K_MIN = 1e-3
-
-
-def sigma(k: torch.Tensor, s: float = SCHEDULE_BASE) -> torch.Tensor:
-    """Noise scale at diffusion time ``k ∈ (0, 1]``: 0.0316 at 1e-3, 0.601 at 0.5, 0.736 at 1."""
-    return torch.sqrt((s ** (2 * k) - 1) / (2 * math.log(s)))
 
 
 def hat(w: torch.Tensor) -> torch.Tensor:
@@ -92,16 +82,18 @@ def energy_and_score(model: GraspEnergyModel, latent: ShapeLatent, centers: torc
 
 def denoising_loss(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
                    rotations: torch.Tensor, k: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """σ-weighted denoising score matching: ``mean |σ ∇_v E(noised) − z|`` (L1), with the noise
+    """Denoising score matching as SE3DiF: ``mean |∇_v E(noised) − z/σ|`` (L1), with the noise
     ``(k, z)`` from :func:`draw_noise`.
 
-    The energy is a negative log density, so its gradient should point along the noise
-    (``∇E ≈ z/σ``). Weighting by σ makes every noise level count equally (a model that predicts
-    0 scores E|z| ≈ 0.80 at every σ); the peers' unweighted L1 is dominated by the smallest σ.
+    The energy is a negative log density, so its gradient at a noised grasp should point along
+    the noise that made it (``∇E ≈ z/σ``). Unweighted L1 gives every sample a gradient of the
+    same size whatever its σ, so the small noise levels that set the final precision are
+    learned as much as the large ones. (A σ-weighted loss, ``|σ∇E − z|``, scales them down by σ;
+    our first small run with it reached only 2 % successful samples after 24 minutes.)
     """
     noisy_c, noisy_r = perturb(centers, rotations, k, z, model.config.translation_unit)
     _, grad = energy_and_score(model, latent, noisy_c, noisy_r, k, create_graph=True)
-    return (sigma(k).unsqueeze(-1) * grad - z).abs().mean()
+    return (grad - z / sigma(k).unsqueeze(-1)).abs().mean()
 
 
 def sdf_loss(model: GraspEnergyModel, latent: ShapeLatent, points: torch.Tensor,

@@ -16,6 +16,9 @@ class ModelConfig:
     gripper: str = "da2"
     n_query_points: int = 16
     """Points on the gripper (from the kinematics core's model) where features are read."""
+    n_closing_points: int = 5
+    """Further points between the open jaws (the grasp centre first), where the object must be
+    for a grasp to close on it (0 to 6)."""
     vn_hidden: int = 32
     c_dim: int = 16
     """VN channels of the per-point code; the plane features have ``3 · c_dim`` channels."""
@@ -44,8 +47,16 @@ class ModelConfig:
             raise ValueError(f"arch: expected one of {ARCHS}, got {self.arch!r}")
         for f in fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, (int, float)) and not isinstance(value, bool) and value <= 0:
+            if f.name == "n_closing_points":
+                if not 0 <= value <= 6:
+                    raise ValueError(f"ModelConfig.n_closing_points must be in 0..6, got {value}")
+            elif isinstance(value, (int, float)) and not isinstance(value, bool) and value <= 0:
                 raise ValueError(f"ModelConfig.{f.name} must be positive, got {value}")
+
+    @property
+    def n_points(self) -> int:
+        """All query points per grasp."""
+        return self.n_query_points + self.n_closing_points
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -79,7 +80,8 @@ class GraspEnergyModel(nn.Module):
     """CGDF (``arch="cgdf"``) or the SE3Diff baseline (``arch="se3diff"``).
 
     ``query_points`` are the gripper model's own points (gripper frame, m), so the energy reads
-    the shape where the fingers, palm and stem actually are.
+    the shape where the fingers, palm and stem actually are, plus a few between the jaws where
+    the object has to be.
     """
 
     def __init__(self, config: ModelConfig, query_points: torch.Tensor, grasp_center: torch.Tensor) -> None:
@@ -94,11 +96,11 @@ class GraspEnergyModel(nn.Module):
             self.encoder = GlobalEncoder(hidden=c.vn_hidden, c_dim=c.c_dim, n_blocks=c.n_blocks, k=c.knn)
         self.mlp = FeatureMLP(self.encoder.out_dim, c)
         self.head = nn.Sequential(
-            nn.Linear(c.n_query_points * c.point_features, c.energy_hidden),
+            nn.Linear(c.n_points * c.point_features, c.energy_hidden),
             nn.LayerNorm(c.energy_hidden), nn.SiLU(), nn.Linear(c.energy_hidden, 1))
         q = torch.as_tensor(query_points, dtype=torch.float32)
-        if q.shape != (c.n_query_points, 3):
-            raise ValueError(f"query_points: expected ({c.n_query_points}, 3), got {tuple(q.shape)}")
+        if q.shape != (c.n_points, 3):
+            raise ValueError(f"query_points: expected ({c.n_points}, 3), got {tuple(q.shape)}")
         g = torch.as_tensor(grasp_center, dtype=torch.float32).reshape(3)
         self.register_buffer("query_offsets", q - g)  # query points relative to the grasp centre
         self.register_buffer("grasp_center", g)
@@ -108,8 +110,9 @@ class GraspEnergyModel(nn.Module):
         from cgdf import kin
 
         gripper = kin.Gripper.named(config.gripper)
-        return cls(config, torch.as_tensor(gripper.query_points(config.n_query_points)),
-                   torch.as_tensor(gripper.grasp_center))
+        points = np.concatenate([gripper.query_points(config.n_query_points),
+                                 closing_points(gripper, config.n_closing_points)])
+        return cls(config, torch.as_tensor(points), torch.as_tensor(gripper.grasp_center))
 
     # --- coordinates --------------------------------------------------------------------
 
@@ -152,7 +155,7 @@ class GraspEnergyModel(nn.Module):
         """Energy ``(B, G)`` of grasps given by their grasp centres ``(B, G, 3)`` (m) and
         rotations ``(B, G, 3, 3)`` at diffusion times ``k (B, G)``."""
         b, g = centers.shape[:2]
-        q = self.config.n_query_points
+        q = self.config.n_points
         points = centers.unsqueeze(2) + torch.einsum("bgij,qj->bgqi", rotations, self.query_offsets)
         kq = k.unsqueeze(-1).expand(b, g, q).reshape(b, g * q)
         feats = self.point_features(latent, points.reshape(b, g * q, 3), kq)
@@ -162,6 +165,14 @@ class GraspEnergyModel(nn.Module):
         """Energy ``(B, G)`` of gripper poses ``(B, G, 4, 4)`` (object frame, m)."""
         centers, rotations = pose_to_center_rotation(poses, self.grasp_center)
         return self.energy_at(latent, centers, rotations, k)
+
+
+def closing_points(gripper, n: int) -> np.ndarray:
+    """``n`` (≤ 6) points between the open jaws, gripper frame: the grasp centre, then a quarter
+    opening to either side at the contact depth, then the same halfway down the fingers."""
+    w, d = 0.25 * gripper.max_opening, gripper.contact_depth
+    grid = np.array([[0, d, 0], [-w, d, 0], [w, d, 0], [-w, d / 2, 0], [w, d / 2, 0], [0, d / 2, 0]])
+    return grid[:n]
 
 
 def pose_to_center_rotation(poses: torch.Tensor, grasp_center: torch.Tensor):

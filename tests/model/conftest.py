@@ -42,3 +42,22 @@ def chair_only(tiny_data, tmp_path_factory) -> Path:
     (root / "split.json").write_text(json.dumps(
         {"train": names, "val": names, "test": names, "test_category": []}))
     return root
+
+
+FIT_STEPS = 300
+
+
+@pytest.fixture(scope="session")
+def fitted_chair(chair_only, tmp_path_factory) -> Path:
+    """``model.pt`` of :data:`TINY` fitted for a few hundred steps on the chair alone: enough to
+    rank its grasps below random poses and to steer a sampler."""
+    from dataclasses import replace
+
+    from cgdf.train import TrainConfig, Trainer
+
+    out = tmp_path_factory.mktemp("fitted_chair")
+    config = TrainConfig(steps=FIT_STEPS, batch_objects=2, grasps_per_object=32,
+                         cloud_points=256, sdf_points=128, lr=3e-3, warmup_steps=10,
+                         val_every=10**6, checkpoint_every=10**6, seed=5)
+    Trainer(chair_only, out, TINY, replace(config)).run(progress=False)
+    return out / "model.pt"

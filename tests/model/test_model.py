@@ -75,10 +75,17 @@ def test_plane_sampler_interpolates_cell_centres():
 def test_query_points_are_the_grippers_own():
     model = GraspEnergyModel.from_config(TINY)
     gripper = kin.Gripper.named("da2")
-    expected = gripper.query_points(TINY.n_query_points) - gripper.grasp_center
-    assert np.allclose(model.query_offsets.numpy(), expected, atol=1e-6)
-    with pytest.raises(ValueError, match=r"query_points: expected \(8, 3\)"):
+    on_gripper = gripper.query_points(TINY.n_query_points) - gripper.grasp_center
+    offsets = model.query_offsets.numpy()
+    assert np.allclose(offsets[: TINY.n_query_points], on_gripper, atol=1e-6)
+    between = offsets[TINY.n_query_points:] + gripper.grasp_center
+    assert len(between) == TINY.n_closing_points and np.allclose(between[0], gripper.grasp_center)
+    assert np.all(np.abs(between[:, 0]) < gripper.max_opening / 2)  # inside the open jaws
+    assert np.all((between[:, 1] > 0) & (between[:, 1] <= gripper.contact_depth))
+    with pytest.raises(ValueError, match=r"query_points: expected \(13, 3\)"):
         GraspEnergyModel(TINY, torch.zeros(5, 3), torch.zeros(3))
+    with pytest.raises(ValueError, match="n_closing_points must be in 0..6"):
+        replace(TINY, n_closing_points=7)
 
 
 def test_a_one_metre_object_fits_inside_the_planes():

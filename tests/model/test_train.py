@@ -78,25 +78,26 @@ def test_learning_rate_schedule_is_applied(tiny_data, tmp_path):
     assert lrs[1] == pytest.approx(config.lr) and lrs[-1] == pytest.approx(config.lr * 0.1)
 
 
-def test_short_fit_ranks_dataset_grasps_below_random_poses(chair_only, tmp_path):
+def test_short_fit_ranks_dataset_grasps_below_random_poses(chair_only, fitted_chair):
     import numpy as np
 
     from cgdf.data.grasp_file import read_grasp_file
     from cgdf.data.labelling import sample_surface
     from cgdf.data.torch_dataset import good_single_grasps
     from cgdf.eval.model_quality import _auc_against_random
+    from cgdf.model import GraspEnergyModel
 
-    config = replace(QUICK, steps=300, grasps_per_object=32, warmup_steps=10)
-    trainer = Trainer(chair_only, tmp_path, TINY, config)
     f = read_grasp_file(chair_only / "grasps" / "chair_000000.h5")
     cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, 256, np.random.default_rng(0))
     cloud = torch.as_tensor(cloud, dtype=torch.float32).unsqueeze(0)
     good = good_single_grasps(f, 0.5)
-    trainer.model.eval()
-    untrained = _auc_against_random(trainer.model, cloud, good, 200, seed=0)
-    trainer.run(progress=False)
-    trained = _auc_against_random(trainer.model, cloud, good, 200, seed=0)
+    torch.manual_seed(5)
+    untrained = _auc_against_random(GraspEnergyModel.from_config(TINY).eval(), cloud, good, 200,
+                                    seed=0)
+    model, meta = load_model(fitted_chair)
+    trained = _auc_against_random(model, cloud, good, 200, seed=0)
     assert trained > 0.65 and trained > untrained + 0.1, (untrained, trained)
+    assert np.isfinite(meta["energy_threshold"])
 
 
 def test_resume_on_other_data_is_refused(tiny_data, tmp_path):

@@ -1,0 +1,16 @@
+"""The SE3DiF noise schedule (shared by the model, the loss and the samplers)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+SCHEDULE_BASE = 0.5
+"""``s`` of the SE3DiF schedule ``σ(k) = sqrt((s^(2k) - 1) / (2 ln s))``."""
+K_MIN = 1e-3
+
+
+def sigma(k: torch.Tensor, s: float = SCHEDULE_BASE) -> torch.Tensor:
+    """Noise scale at diffusion time ``k ∈ (0, 1]``: 0.0316 at 1e-3, 0.601 at 0.5, 0.736 at 1."""
+    return torch.sqrt((s ** (2 * k) - 1) / (2 * math.log(s)))

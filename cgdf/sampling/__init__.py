@@ -1,0 +1,1 @@
+"""Sampling grasps on target regions: regions, the guided samplers, arm-set assembly."""

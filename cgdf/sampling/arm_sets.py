@@ -1,0 +1,106 @@
+"""Arm sets: one grasp per region combined into a set for K arms, keeping only sets whose
+grippers do not intersect and stay apart, ranked by energy (or by force closure on a mesh)."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from cgdf import kin
+
+MAX_COMBINATIONS = 200_000
+"""Candidates per region are cut so that candidates^K stays below this."""
+
+
+@dataclass
+class ArmSet:
+    grasps: tuple[int, ...]
+    """Index of each arm's grasp within its region's grasps."""
+    poses: np.ndarray  # (K, 4, 4)
+    energy: float
+    """Sum of the arms' full-object energies e′ at k_min."""
+    fc_closed: bool | None = None
+    """Friction-cone force closure of all 2K jaw contacts (when ranked by force closure; a set
+    whose jaws miss the object is not closed)."""
+    fc_epsilon: float | None = None
+    """Its Ferrari–Canny ε (a non-positive margin when not closed, -inf when the jaws miss)."""
+
+
+def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = None, *,
+             gripper: str = "da2", min_distance: float = 0.05, candidates: int = 40,
+             max_sets: int = 10, mesh: kin.Mesh | None = None, mu: float = 0.4) -> list[ArmSet]:
+    """Best arm sets from per-region grasps ``poses (K, G, 4, 4)`` with energies ``(K, G)``.
+
+    Only ``usable`` grasps (e.g. kept by the threshold, collision-free) take part; from each
+    region the ``candidates`` lowest-energy ones are combined. A set is valid when no two of
+    its grippers intersect and their grasp centres are at least ``min_distance`` apart. With a
+    ``mesh``, valid sets are ranked by the friction-cone ε of their jaw contacts (sets whose jaws
+    miss count as failures), energy breaking ties; otherwise by energy alone. A single region
+    gives one-arm sets.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    energy = np.asarray(energy, dtype=np.float64)
+    k_arms, g = energy.shape
+    usable = np.ones_like(energy, dtype=bool) if usable is None else np.asarray(usable, bool)
+    per_region = min(candidates, max(1, int(MAX_COMBINATIONS ** (1 / k_arms))))
+    picks = []
+    for r in range(k_arms):
+        idx = np.flatnonzero(usable[r] & np.isfinite(energy[r]))
+        picks.append(idx[np.argsort(energy[r, idx], kind="stable")][:per_region])
+    if any(len(p) == 0 for p in picks):
+        return []
+    hand = kin.Gripper.named(gripper)
+    total = np.zeros([len(p) for p in picks])
+    valid = np.ones(total.shape, dtype=bool)
+    for r, p in enumerate(picks):
+        total += _along(energy[r, p], r, k_arms)
+    centres = [poses[r, p][:, :3, :3] @ hand.grasp_center + poses[r, p][:, :3, 3]
+               for r, p in enumerate(picks)]
+    for a, b in itertools.combinations(range(k_arms), 2):
+        ia, ib = np.meshgrid(np.arange(len(picks[a])), np.arange(len(picks[b])), indexing="ij")
+        pa, pb = poses[a, picks[a]][ia.ravel()], poses[b, picks[b]][ib.ravel()]
+        apart = np.linalg.norm(centres[a][ia.ravel()] - centres[b][ib.ravel()], axis=1) >= min_distance
+        ok = (apart & ~hand.overlaps(pa, pb)).reshape(ia.shape)
+        shape = [1] * k_arms
+        shape[a], shape[b] = ok.shape
+        valid &= ok.reshape(shape)
+    flat = np.flatnonzero(valid.ravel())
+    if len(flat) == 0:
+        return []
+    order = flat[np.argsort(total.ravel()[flat], kind="stable")]
+    shortlist = order[: max_sets * (20 if mesh is not None else 1)]
+    sets = []
+    for f in shortlist:
+        local = np.unravel_index(f, total.shape)
+        chosen = tuple(int(picks[r][i]) for r, i in enumerate(local))
+        sets.append(ArmSet(chosen, np.stack([poses[r, i] for r, i in enumerate(chosen)]),
+                           float(total[local])))
+    if mesh is not None:
+        _rank_by_force_closure(sets, hand, mesh, mu)
+    return sets[:max_sets]
+
+
+def _along(values: np.ndarray, axis: int, ndim: int) -> np.ndarray:
+    shape = [1] * ndim
+    shape[axis] = len(values)
+    return values.reshape(shape)
+
+
+def _rank_by_force_closure(sets: list[ArmSet], hand: kin.Gripper, mesh: kin.Mesh,
+                           mu: float) -> None:
+    all_poses = np.concatenate([s.poses for s in sets])
+    jaws = hand.contacts(mesh, all_poses)
+    k = sets[0].poses.shape[0]
+    ok = jaws.ok.reshape(len(sets), k).all(axis=1)
+    points = jaws.points.reshape(len(sets), 2 * k, 3)
+    normals = jaws.normals.reshape(len(sets), 2 * k, 3)
+    eps = np.full(len(sets), -np.inf)
+    closed = np.zeros(len(sets), dtype=bool)
+    if ok.any():
+        fc = kin.friction_cone_closure(points[ok], normals[ok], mu=mu)
+        eps[ok], closed[ok] = fc.epsilon, fc.force_closure
+    for s, c, e in zip(sets, closed, eps):
+        s.fc_closed, s.fc_epsilon = bool(c), float(e)
+    sets.sort(key=lambda s: (not s.fc_closed, -s.fc_epsilon, s.energy))

@@ -1,0 +1,92 @@
+"""What ``cgdf sample`` runs on: a mesh file, one of our grasp files (mesh with part labels), or a
+point cloud (PLY or NPY, the method's real input). Units are metres; the cloud and everything
+logged stay in the file's own frame (the model centres internally)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cgdf import kin
+from cgdf.data.labelling import sample_surface
+
+CLOUD_POINTS = 1000
+
+
+@dataclass
+class SampleInput:
+    name: str
+    cloud: np.ndarray  # (N, 3)
+    point_parts: np.ndarray | None
+    """Part index of each cloud point (procedural objects and our grasp files)."""
+    part_names: tuple[str, ...]
+    vertices: np.ndarray | None
+    faces: np.ndarray | None
+
+    @property
+    def has_mesh(self) -> bool:
+        return self.vertices is not None
+
+    def mesh(self) -> kin.Mesh | None:
+        return kin.Mesh(self.vertices, self.faces) if self.has_mesh else None
+
+
+def from_object(obj, seed: int = 0, n_points: int = CLOUD_POINTS) -> SampleInput:
+    """A cloud sampled from an :class:`~cgdf.objects.ObjectMesh` surface, with part labels."""
+    cloud, face = sample_surface(obj.vertices, obj.faces, n_points, np.random.default_rng(seed))
+    return SampleInput(obj.name, cloud, obj.part_ids[face], tuple(obj.part_names),
+                       obj.vertices, obj.faces)
+
+
+def load_input(path: str | os.PathLike, seed: int = 0, n_points: int = CLOUD_POINTS) -> SampleInput:
+    """Reads a mesh (OBJ/STL/PLY/GLB), a grasp file (.h5) or a point cloud (.npy, or a PLY with
+    points only).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: unreadable, empty or non-finite content.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    if suffix == ".h5":
+        from cgdf.data.grasp_file import read_grasp_file
+
+        f = read_grasp_file(path)
+        if f.mesh is None:
+            raise ValueError(f"{path}: the grasp file's mesh was not found")
+        return from_object(f.mesh, seed, n_points)
+    if suffix == ".npy":
+        return _cloud_input(path, np.load(path, allow_pickle=False), seed, n_points)
+    import trimesh
+
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
+        raise ValueError(f"{path}: not a readable mesh or point cloud ({exc})") from exc
+    if isinstance(loaded, trimesh.PointCloud):
+        return _cloud_input(path, np.asarray(loaded.vertices), seed, n_points)
+    mesh = loaded.to_geometry() if isinstance(loaded, trimesh.Scene) else loaded
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise ValueError(f"{path}: holds no triangles")
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if not np.isfinite(vertices).all():
+        raise ValueError(f"{path}: non-finite vertex coordinates")
+    cloud, _ = sample_surface(vertices, faces, n_points, np.random.default_rng(seed))
+    return SampleInput(path.stem, cloud, None, (), vertices, faces)
+
+
+def _cloud_input(path: Path, points: np.ndarray, seed: int, n_points: int) -> SampleInput:
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise ValueError(f"{path}: expected an (N, 3) point cloud, got shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise ValueError(f"{path}: non-finite point coordinates")
+    if len(points) > n_points:
+        points = points[np.random.default_rng(seed).choice(len(points), n_points, replace=False)]
+    return SampleInput(path.stem, points, None, (), None, None)

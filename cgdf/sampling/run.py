@@ -1,0 +1,109 @@
+"""One sampling run end to end: regions → guided sampling (every step to the sink) → optional
+collision rejection on the exact mesh → on-target share → ranked arm sets → closing summary."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from cgdf import kin
+from cgdf.model import GraspEnergyModel
+from cgdf.runlog.sink import RunEnd, RunInfo
+from cgdf.sampling.arm_sets import ArmSet, assemble
+from cgdf.sampling.sampler import SampleResult, SamplerConfig, sample
+
+TARGET_DISTANCE = 0.06
+"""A grasp is on target when its centre lies within this (m, the finger length) of the
+nearest region point (the paper's TG)."""
+
+
+@dataclass
+class RunOutput:
+    result: SampleResult
+    collision_free: np.ndarray | None
+    on_target: np.ndarray | None
+    sets: list[ArmSet]
+    summary: dict
+
+
+def grasp_centres(poses: np.ndarray, gripper: str = "da2") -> np.ndarray:
+    g = kin.Gripper.named(gripper)
+    poses = np.asarray(poses)
+    return poses[..., :3, :3] @ g.grasp_center + poses[..., :3, 3]
+
+
+def on_target(poses: np.ndarray, region_points: np.ndarray, gripper: str = "da2",
+              distance: float = TARGET_DISTANCE) -> np.ndarray:
+    """Whether each grasp ``(G, 4, 4)`` has its centre within ``distance`` of a region point."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(region_points).query(grasp_centres(poses, gripper))
+    return d <= distance
+
+
+def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
+        config: SamplerConfig, *, threshold: float, sink=None, mesh: kin.Mesh | None = None,
+        reject_collisions: bool = False, region_names: list[str] | None = None,
+        metadata: dict | None = None, max_sets: int = 10,
+        mesh_arrays: tuple[np.ndarray, np.ndarray] | None = None) -> RunOutput:
+    """Samples, checks and assembles; ``sink`` (a :class:`~cgdf.runlog.sink.StepSink`) sees it
+    all. ``reject_collisions`` needs ``mesh``: colliding grasps then take no part in arm sets
+    (the summary reports the numbers with and without)."""
+    if reject_collisions and mesh is None:
+        raise ValueError("reject_collisions needs the object's mesh (a point cloud has none)")
+    gripper = model.config.gripper
+    cloud = np.asarray(cloud, dtype=np.float64)
+    names = region_names or [f"region_{i}" for i in range(len(regions))]
+    if sink is not None:
+        sink.start(RunInfo(
+            metadata={**(metadata or {}), "sampler": _config_dict(config), "threshold": threshold},
+            cloud=cloud, regions=list(regions), region_names=names,
+            mesh_vertices=None if mesh_arrays is None else mesh_arrays[0],
+            mesh_faces=None if mesh_arrays is None else mesh_arrays[1],
+            gripper_segments=kin.Gripper.named(gripper).marker_segments()))
+    result = sample(model, cloud, regions, config, threshold=threshold, sink=sink)
+    free = None
+    if mesh is not None:
+        flat = result.poses.reshape(-1, 4, 4)
+        free = ~kin.Gripper.named(gripper).in_collision(mesh, flat).reshape(result.kept.shape)
+    target = None
+    if regions:
+        target = np.stack([on_target(result.poses[i], cloud[r], gripper)
+                           for i, r in enumerate(regions)])
+    usable = result.kept.copy()
+    if reject_collisions:
+        usable &= free
+    sets = assemble(result.poses, result.e_full, usable, gripper=gripper, max_sets=max_sets)
+    summary = _summary(result, free, target, sets, reject_collisions, names)
+    if sink is not None:
+        k = result.poses.shape[0]
+        sink.finish(RunEnd(
+            poses=result.poses, e_full=result.e_full, e_part=result.e_part, kept=result.kept,
+            collision_free=free,
+            set_grasps=np.array([s.grasps for s in sets], dtype=np.int64).reshape(-1, k),
+            set_energy=np.array([s.energy for s in sets]), summary=summary))
+    return RunOutput(result, free, target, sets, summary)
+
+
+def _summary(result: SampleResult, free, target, sets, reject: bool, names: list[str]) -> dict:
+    s = {"grasps": int(result.kept.size), "threshold": result.threshold,
+         "kept": float(result.kept.mean()), "steps": result.steps, "sets": len(sets)}
+    if free is not None:
+        s["collision_free"] = float(free.mean())
+        s["kept_and_collision_free"] = float((result.kept & free).mean())
+        s["collisions_rejected"] = reject
+    if target is not None:
+        s["on_target"] = float(target.mean())
+        s["on_target_per_region"] = {n: float(t.mean()) for n, t in zip(names, target)}
+        s["on_target_kept"] = float(target[result.kept].mean()) if result.kept.any() else 0.0
+    if sets:
+        s["best_set_energy"] = sets[0].energy
+        s["best_set"] = list(sets[0].grasps)
+    return s
+
+
+def _config_dict(config: SamplerConfig) -> dict:
+    d = asdict(config)
+    d["schedule"] = asdict(config.schedule)
+    return d

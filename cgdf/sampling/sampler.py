@@ -1,0 +1,179 @@
+"""Grasp sampling on one object: unconstrained, part-guided (the paper's contribution) and naive
+constrained (the "w/o PD" ablation), for any number of target regions.
+
+All three run the same annealed Langevin schedule (:mod:`cgdf.diffusion.langevin`) from the same
+start (centres uniform in the object's box grown by a margin, uniform rotations); they differ
+only in the energy that steers them:
+
+- ``none``  (unconstrained): ``E(H, k | P)``.
+- ``part``  (part-guided): ``max(E(H, k | P), E(H, k | P_t))``, the gradient flowing through the
+  larger branch; both contexts go through one batched forward, and the encoder runs once per run
+  for P and once per region.
+- ``naive``: ``E(H, k | P_t)`` alone, then only grasps with ``e′ < δ`` and ``e″ < δ`` are kept.
+
+Every step is handed to a :class:`~cgdf.runlog.sink.StepSink`, so the sampler knows nothing about
+file formats.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from cgdf.diffusion.langevin import LangevinSchedule, StepState, initial_grasps, langevin
+from cgdf.diffusion.schedule import K_MIN, sigma
+from cgdf.diffusion.score import hat
+from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
+
+GUIDANCES = ("none", "part", "naive")
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    n_grasps: int = 300
+    """Grasps per region (or in all, when unconstrained)."""
+    guidance: str = "part"
+    schedule: LangevinSchedule = LangevinSchedule()
+    seed: int = 0
+    margin: float = 0.05
+    """Start centres in the object's box grown by this much (m)."""
+    threshold: float | None = None
+    """δ for the naive mode's filter (and the kept share reported by every mode); ``None``: the
+    checkpoint's calibrated value."""
+
+    def __post_init__(self) -> None:
+        if self.guidance not in GUIDANCES:
+            raise ValueError(f"guidance: expected one of {GUIDANCES}, got {self.guidance!r}")
+        if self.n_grasps < 1:
+            raise ValueError(f"n_grasps must be >= 1, got {self.n_grasps}")
+
+
+@dataclass
+class StepRecord:
+    """One outer sampler step, for every region: arrays have a leading ``(R, G)``."""
+
+    step: int
+    k: float
+    sigma: float
+    step_size: float
+    poses: np.ndarray  # (R, G, 4, 4) object frame
+    e_full: np.ndarray  # (R, G) e′ = E(H, k | P)
+    e_part: np.ndarray  # (R, G) e″ = E(H, k | P_t); NaN when unconstrained
+    active_part: np.ndarray  # (R, G) bool: the part branch is the larger (part-guided)
+    grad_norm: np.ndarray  # (R, G)
+
+
+@dataclass
+class SampleResult:
+    poses: np.ndarray  # (R, G, 4, 4)
+    e_full: np.ndarray  # (R, G) at k_min
+    e_part: np.ndarray  # (R, G) at k_min (NaN when unconstrained)
+    kept: np.ndarray  # (R, G) bool: e′ < δ (and e″ < δ with a region)
+    threshold: float
+    steps: int
+    extra: dict = field(default_factory=dict)
+
+
+def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray] | None,
+           config: SamplerConfig, *, threshold: float, sink=None) -> SampleResult:
+    """Samples ``config.n_grasps`` grasps per region on ``cloud (N, 3)`` (object frame, m).
+
+    ``regions`` are index arrays into the cloud (``None`` or empty for unconstrained sampling,
+    which then needs ``guidance="none"``). ``threshold`` is δ.
+    """
+    cloud_t = _as_cloud(cloud)
+    constrained = bool(regions)
+    if constrained == (config.guidance == "none"):
+        raise ValueError("unconstrained sampling takes guidance 'none' and no regions; "
+                         "'part' and 'naive' need at least one region")
+    model.eval()
+    with torch.no_grad():
+        full = model.encode(cloud_t)
+        parts = [model.encode(cloud_t[:, torch.as_tensor(r)], full.center) for r in regions or []]
+    r_count = max(1, len(parts))
+    g = torch.Generator().manual_seed(config.seed)
+    lo = cloud_t.amin(dim=1) - config.margin
+    hi = cloud_t.amax(dim=1) + config.margin
+    c0, r0 = initial_grasps(lo.expand(r_count, 3), hi.expand(r_count, 3), config.n_grasps, g)
+    energy = _GuidedEnergy(model, full, parts, config.guidance)
+
+    def on_step(state: StepState) -> None:
+        if sink is not None:
+            sink.step(energy.record(state))
+
+    c, r, _ = langevin(energy, c0, r0, model.config.translation_unit, config.schedule, g, on_step)
+    k = torch.full(c.shape[:2], K_MIN)
+    e_full, e_part = energy.both(c, r, k)
+    kept = e_full < threshold
+    if constrained:
+        kept &= e_part < threshold
+    poses = center_rotation_to_pose(c, r, model.grasp_center)
+    return SampleResult(poses.double().numpy(), e_full.numpy(), e_part.numpy(), kept.numpy(),
+                        float(threshold), len(config.schedule.phases()))
+
+
+class _GuidedEnergy:
+    """The energy a guidance mode steers by, plus both branches for the log."""
+
+    def __init__(self, model: GraspEnergyModel, full: ShapeLatent, parts: list[ShapeLatent],
+                 guidance: str) -> None:
+        self.model, self.guidance = model, guidance
+        r = max(1, len(parts))
+        self.full = ShapeLatent(full.features.expand(r, *full.features.shape[1:]),
+                                full.center.expand(r, 3))
+        self.parts = None
+        if parts:
+            self.parts = ShapeLatent(torch.cat([p.features for p in parts]),
+                                     torch.cat([p.center for p in parts]))
+            self.both_latent = ShapeLatent(torch.cat([self.full.features, self.parts.features]),
+                                           torch.cat([self.full.center, self.parts.center]))
+        self._last: tuple[torch.Tensor, torch.Tensor] | None = None
+
+    def both(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
+        """``(e′, e″)`` without gradients (``e″`` is NaN without regions)."""
+        with torch.no_grad():
+            if self.parts is None:
+                e = self.model.energy_at(self.full, c, r, k)
+                return e, torch.full_like(e, float("nan"))
+            e = self.model.energy_at(self.both_latent, torch.cat([c, c]), torch.cat([r, r]),
+                                     torch.cat([k, k]))
+            return e[: len(c)], e[len(c):]
+
+    def __call__(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
+        """Steering energy ``(R, G)`` and its tangent gradient ``(R, G, 6)``."""
+        v = torch.zeros(*c.shape[:-1], 6, requires_grad=True)
+        eye = torch.eye(3)
+        cv = c + self.model.config.translation_unit * v[..., :3]
+        rv = (eye + hat(v[..., 3:])) @ r
+        n = len(c)
+        if self.guidance == "none":
+            e_full = self.model.energy_at(self.full, cv, rv, k)
+            e_part, e = torch.full_like(e_full, float("nan")), e_full
+        else:  # both branches in one batch: part-guided steers by the max, naive by e″ alone
+            both = self.model.energy_at(self.both_latent, torch.cat([cv, cv]), torch.cat([rv, rv]),
+                                        torch.cat([k, k]))
+            e_full, e_part = both[:n], both[n:]
+            e = torch.maximum(e_full, e_part) if self.guidance == "part" else e_part
+        (grad,) = torch.autograd.grad(e.sum(), v)
+        self._last = (e_full.detach(), e_part.detach())
+        return e.detach(), grad
+
+    def record(self, state: StepState) -> StepRecord:
+        e_full, e_part = self._last  # from the evaluation at exactly these poses
+        poses = center_rotation_to_pose(state.centers, state.rotations, self.model.grasp_center)
+        return StepRecord(
+            step=state.step, k=state.k, sigma=float(sigma(torch.tensor(state.k))),
+            step_size=state.step_size, poses=poses.double().numpy(), e_full=e_full.numpy(),
+            e_part=e_part.numpy(), active_part=(e_part > e_full).numpy(),
+            grad_norm=state.grad_norm.numpy())
+
+
+def _as_cloud(cloud) -> torch.Tensor:
+    a = np.asarray(cloud, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or len(a) == 0:
+        raise ValueError(f"cloud: expected shape (N, 3) with N > 0, got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError("cloud: non-finite coordinates")
+    return torch.as_tensor(a, dtype=torch.float32).unsqueeze(0)

@@ -1,0 +1,270 @@
+"""The samplers on a procedural chair and a box with a tiny fitted model: every mode runs,
+part guidance finds the target, the run log holds every step exactly (also when the run is cut
+short), the rerun recording reads back, arm sets are valid, and seeds reproduce."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+from cgdf import kin
+from cgdf.checkpoint import load_model
+from cgdf.diffusion.langevin import LangevinSchedule
+from cgdf.runlog.mcap_log import McapRunLog, RunLogError, read_run
+from cgdf.runlog.sink import FanOut
+from cgdf.sampling.arm_sets import assemble
+from cgdf.sampling.inputs import from_object, load_input
+from cgdf.sampling.regions import random_regions
+from cgdf.sampling.run import run
+from cgdf.sampling.sampler import SamplerConfig
+
+SHORT = LangevinSchedule(steps=30, fit_steps=10)
+
+
+@pytest.fixture(scope="module")
+def chair(chair_only):
+    from cgdf.data.grasp_file import read_grasp_file
+
+    return from_object(read_grasp_file(chair_only / "grasps" / "chair_000000.h5").mesh, seed=0)
+
+
+@pytest.fixture(scope="module")
+def model(fitted_chair):
+    m, meta = load_model(fitted_chair)
+    return m, meta["energy_threshold"]
+
+
+class ListSink:
+    def __init__(self):
+        self.records, self.info, self.end = [], None, None
+
+    def start(self, info):
+        self.info = info
+
+    def step(self, record):
+        self.records.append(record)
+
+    def finish(self, end):
+        self.end = end
+
+    def close(self):
+        pass
+
+
+class StopAfter(ListSink):
+    """Interrupts the run after ``k`` steps, as a kill would."""
+
+    def __init__(self, k):
+        super().__init__()
+        self.k = k
+
+    def step(self, record):
+        super().step(record)
+        if len(self.records) == self.k:
+            raise KeyboardInterrupt
+
+
+def _run(model, inp, regions, guidance, n=48, seed=0, sink=None, **kw):
+    m, threshold = model
+    config = SamplerConfig(n_grasps=n, guidance=guidance, schedule=SHORT, seed=seed)
+    return run(m, inp.cloud, regions, config, threshold=threshold, sink=sink, mesh=inp.mesh(), **kw)
+
+
+def test_part_guidance_puts_grasps_on_the_target(model, chair):
+    regions = random_regions(chair.cloud, 1, 100, np.random.default_rng(3))
+    free = _run(model, chair, [], "none")
+    part = _run(model, chair, regions, "part")
+    naive = _run(model, chair, regions, "naive")
+    from cgdf.sampling.run import on_target
+
+    free_on = on_target(free.result.poses[0], chair.cloud[regions[0]]).mean()
+    assert part.summary["on_target"] > max(3 * free_on, 0.2), (free_on, part.summary)
+    assert naive.summary["on_target"] > free_on
+    for out in (free, part, naive):
+        assert out.result.poses.shape[1:] == (48, 4, 4)
+        assert np.isfinite(out.result.e_full).all()
+    assert np.isnan(free.result.e_part).all() and np.isfinite(part.result.e_part).all()
+
+
+def test_run_log_holds_every_step_bit_exact(model, chair, tmp_path):
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(1))
+    memory = ListSink()
+    log = McapRunLog(tmp_path / "run.mcap", marker_every=3)
+    out = _run(model, chair, regions, "part", n=16, sink=FanOut(log, memory),
+               mesh_arrays=(chair.vertices, chair.faces), metadata={"seed": 0})
+    log.close()
+    back = read_run(tmp_path / "run.mcap")
+    assert back.complete and not back.problems
+    assert len(back.steps) == len(memory.records) == len(SHORT.phases())
+    for logged, rec in zip(back.steps, memory.records):
+        assert logged["step"] == rec.step and logged["k"] == rec.k
+        assert logged["poses"].shape == (2, 16, 4, 4)
+        assert np.array_equal(logged["poses"], rec.poses)
+        assert np.array_equal(logged["e_full"], rec.e_full.astype(np.float32))
+        assert np.array_equal(logged["e_part"], rec.e_part.astype(np.float32))
+        assert np.array_equal(logged["active_part"], rec.active_part)
+    assert np.array_equal(back.final["poses"], out.result.poses)
+    assert np.array_equal(back.cloud, chair.cloud)
+    assert all(np.array_equal(a, b) for a, b in zip(back.regions, regions))
+    assert np.array_equal(back.mesh_faces, chair.faces)
+    assert back.summary["sets"] == len(out.sets) and back.metadata["seed"] == 0
+    # The active branch is the larger energy, and part guidance steers by it.
+    last = memory.records[-1]
+    assert np.array_equal(last.active_part, last.e_part > last.e_full)
+
+
+def test_rerun_loader_reads_our_foxglove_channels(model, chair, tmp_path):
+    from rerun.chunk import McapReader
+
+    log = McapRunLog(tmp_path / "run.mcap")
+    regions = random_regions(chair.cloud, 1, 100, np.random.default_rng(1))
+    _run(model, chair, regions, "part", n=8, sink=log)
+    log.close()
+    entities = {c.entity_path for c in McapReader(str(tmp_path / "run.mcap")).stream()}
+    assert {"/object/cloud", "/object/region_0", "/grasps/region_0", "/markers"} <= entities
+
+
+def test_interrupted_run_leaves_its_finished_steps(model, chair, tmp_path):
+    path = tmp_path / "cut.mcap"
+    log = McapRunLog(path)
+    with pytest.raises(KeyboardInterrupt):
+        _run(model, chair, [], "none", n=8, sink=FanOut(log, StopAfter(7)))
+    # Drop the file without finishing it: no index or footer, as when the process is killed.
+    log._file.close()
+    back = read_run(path)
+    assert len(back.steps) == 7 and [s["step"] for s in back.steps] == list(range(7))
+    assert not back.complete and back.final is None
+    assert any("no index" in p for p in back.problems)
+    assert any("stopped after 7 step" in p for p in back.problems)
+
+
+def test_truncated_and_foreign_files(model, chair, tmp_path):
+    path = tmp_path / "run.mcap"
+    log = McapRunLog(path)
+    _run(model, chair, [], "none", n=8, sink=log)
+    log.close()
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    back = read_run(cut)
+    assert 0 < len(back.steps) < len(SHORT.phases()) and not back.complete
+    assert any("ends inside a record" in p or "no index" in p for p in back.problems)
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello")
+    with pytest.raises(RunLogError, match="not an MCAP file"):
+        read_run(text)
+    from cgdf.runlog.json_log import JsonMcapLog
+
+    other = JsonMcapLog(tmp_path / "train.mcap")
+    other.log("/train", 1, {"loss": 1.0})
+    other.close()
+    with pytest.raises(RunLogError, match="not a cgdf run log"):
+        read_run(tmp_path / "train.mcap")
+    with pytest.raises(FileNotFoundError):
+        read_run(tmp_path / "none.mcap")
+
+
+def test_rerun_recording_reads_back(model, chair, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from cgdf.runlog.rerun_log import RerunRunLog
+
+    sink = RerunRunLog(tmp_path / "run.rrd")
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(1))
+    _run(model, chair, regions, "part", n=8, sink=sink, mesh_arrays=(chair.vertices, chair.faces))
+    sink.close()
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(tmp_path / "run.rrd")).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/grasps/region_1/markers"] == len(SHORT.phases())
+    assert rows["/energy/region_0/e_part_mean"] == len(SHORT.phases())
+    assert {"/object/cloud", "/object/mesh", "/object/regions/region_0", "/final/region_0"} <= rows.keys()
+
+
+def test_same_seed_same_grasps(model, chair):
+    regions = random_regions(chair.cloud, 1, 100, np.random.default_rng(1))
+    a = _run(model, chair, regions, "part", n=8, seed=4).result.poses
+    b = _run(model, chair, regions, "part", n=8, seed=4).result.poses
+    c = _run(model, chair, regions, "part", n=8, seed=5).result.poses
+    assert np.array_equal(a, b) and not np.allclose(a, c)
+
+
+def test_arm_sets_keep_grippers_apart_and_rank_by_energy(model, chair):
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(1))
+    out = _run(model, chair, regions, "part")
+    for s in out.sets:  # the run's sets use kept grasps only
+        assert all(out.result.kept[r, g] for r, g in enumerate(s.grasps))
+    sets = assemble(out.result.poses, out.result.e_full, max_sets=50)
+    assert len(sets) == 50
+    hand = kin.Gripper.named("da2")
+    energies = [s.energy for s in sets]
+    assert energies == sorted(energies)
+    for s in sets:
+        assert not hand.overlaps(s.poses[:1], s.poses[1:]).any()
+        centres = s.poses[:, :3, :3] @ hand.grasp_center + s.poses[:, :3, 3]
+        assert np.linalg.norm(centres[0] - centres[1]) >= 0.05
+        assert s.energy == pytest.approx(sum(out.result.e_full[r, g] for r, g in enumerate(s.grasps)))
+    ranked = assemble(out.result.poses, out.result.e_full, out.result.kept, mesh=chair.mesh())
+    closed = [s.fc_closed for s in ranked]
+    assert closed == sorted(closed, reverse=True)  # closed sets first
+    one = assemble(out.result.poses[:1], out.result.e_full[:1])
+    assert one and one[0].poses.shape == (1, 4, 4)
+
+
+def test_box_mesh_file_and_collision_rejection(model, tmp_path):
+    box = trimesh.creation.box(extents=(0.5, 0.08, 0.06))
+    box.export(tmp_path / "bar.stl")
+    inp = load_input(tmp_path / "bar.stl")
+    assert inp.has_mesh and inp.cloud.shape == (1000, 3)
+    regions = random_regions(inp.cloud, 2, 100, np.random.default_rng(0))
+    out = _run(model, inp, regions, "part", n=16, reject_collisions=True)
+    assert out.summary["collisions_rejected"] and "collision_free" in out.summary
+    for s in out.sets:
+        assert all(out.collision_free[r, g] for r, g in enumerate(s.grasps))
+    np.save(tmp_path / "bar.npy", inp.cloud)
+    cloud_only = load_input(tmp_path / "bar.npy")
+    assert not cloud_only.has_mesh
+    with pytest.raises(ValueError, match="needs the object's mesh"):
+        _run(model, cloud_only, regions, "part", n=4, reject_collisions=True)
+
+
+def test_guidance_and_regions_must_agree(model, chair):
+    with pytest.raises(ValueError, match="unconstrained sampling takes guidance 'none'"):
+        _run(model, chair, [], "part", n=4)
+    with pytest.raises(ValueError, match=r"cloud: expected shape \(N, 3\)"):
+        m, t = model
+        run(m, np.zeros((0, 3)), [], SamplerConfig(guidance="none"), threshold=t)
+
+
+def test_sample_command_writes_log_grasps_and_summary(fitted_chair, chair_only, tmp_path, capsys):
+    import h5py
+
+    from cgdf.cli import main
+
+    regions = tmp_path / "regions.json"
+    regions.write_text(json.dumps({"regions": [{"kind": "part", "name": "seat", "part": "seat"},
+                                               {"kind": "random", "name": "anywhere", "k": 80}]}))
+    out = tmp_path / "runs" / "run.mcap"
+    h5 = chair_only / "grasps" / "chair_000000.h5"
+    assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
+                 "--region-file", str(regions), "--n-grasps", "12", "--steps", "8",
+                 "--fit-steps", "2", "--rerun", str(tmp_path / "run.rrd"), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "on target" in text and "next: cgdf-explore" in text
+    back = read_run(out)
+    assert back.complete and back.region_names == ["seat", "anywhere"]
+    with h5py.File(out.with_suffix(".h5")) as f:
+        assert f["cgdf/samples/poses"].shape == (2, 12, 4, 4)
+        assert f["grasps/transforms"].shape[1:] == (2, 4, 4)
+    assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
+                 "--region-file", str(tmp_path / "none.json")]) == 2
+    assert "no such region file" in capsys.readouterr().err
+    regions.write_text(json.dumps({"regions": [{"kind": "part", "part": "wheel"}]}))
+    assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
+                 "--region-file", str(regions)]) == 2
+    assert "no part 'wheel'" in capsys.readouterr().err
+    shutil.rmtree(tmp_path / "runs")
