@@ -153,7 +153,7 @@ def bench_make(n_objects: int):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller inputs")
-    args = ap.parse_args()
+    args, _ = ap.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
     obj = object_near_20k_faces()
     labels = bench_labelling(obj)
     print("2. stages against DA²'s tools (same inputs)")

@@ -79,7 +79,7 @@ def gripper_fcl(gripper):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller batches")
-    args = ap.parse_args()
+    args, _ = ap.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
     scale = 0.2 if args.quick else 1.0
     rng = np.random.default_rng(0)
     sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.5)  # 20480 faces

@@ -1,7 +1,7 @@
 """Model and training benchmarks: the ``small`` CPU config side by side with the ``paper`` config
 (the peers' sizes, in our code) as the reference.
 
-Run by hand (never part of the tests): ``python bench/bench_train.py --data DIR [--device cuda]``.
+Run by hand (never part of the tests): ``python bench/bench_train.py [--data DIR] [--device cuda]``.
 
 1. Parameter counts of both configs for both archs.
 2. Training steps per second (4 objects × 32 grasps, 1000-point clouds, hard negatives).
@@ -70,11 +70,19 @@ def evaluations_per_second(config_name: str, device: str, repeats: int) -> float
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", required=True, help="a dataset from `cgdf dataset make`")
+    parser.add_argument("--data", help="a dataset from `cgdf dataset make` (default: 8 procedural "
+                        "objects labelled into a temporary directory)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--steps", type=int, default=10, help="timed steps per config")
-    args = parser.parse_args()
+    args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
     print(f"torch {torch.__version__}, device {args.device}, {torch.get_num_threads()} threads")
+    if args.data is None:
+        args.data = tempfile.mkdtemp(prefix="cgdf-bench-data-")
+        from cgdf.data.labelling import LabelConfig
+        from cgdf.data.make import make_dataset, object_specs
+
+        make_dataset(args.data, object_specs(8, [], seed=0), config=LabelConfig(target_pairs=300),
+                     holdout=(), progress=False)
 
     print("1. parameters")
     for name in ("small", "paper"):

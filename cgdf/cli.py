@@ -29,7 +29,29 @@ def make_parser() -> argparse.ArgumentParser:
     _add_dataset(sub)
     _add_train(sub)
     _add_sample(sub)
+    _add_eval(sub)
     return parser
+
+
+def _add_eval(sub) -> None:
+    ev = sub.add_parser("eval", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+                        help="the paper's metrics (TG, FC, SE) of a sampling run")
+    ev.add_argument("run", help="run log (.mcap) or samples file (.h5) from `cgdf sample`")
+    ev.add_argument("--metrics", default="tg,fc,se", help="comma-separated: tg, fc, se")
+    ev.add_argument("--mu", type=float, default=0.4, help="friction coefficient of the FC test")
+    ev.add_argument("--json", action="store_true", help="print JSON")
+    ev.set_defaults(func=_eval)
+
+
+def _eval(args: argparse.Namespace) -> int:
+    import json
+
+    from cgdf.eval.run_eval import evaluate, format_report, load_run_grasps
+
+    metrics = tuple(m.strip() for m in args.metrics.split(",") if m.strip())
+    result = evaluate(load_run_grasps(args.run), metrics, mu=args.mu)
+    print(json.dumps(result, indent=1) if args.json else format_report(args.run, result))
+    return 0
 
 
 def _add_sample(sub) -> None:
@@ -54,7 +76,7 @@ def _add_sample(sub) -> None:
                           help="the main job: two arms on a procedural chair with the shipped model")
     _sampling_arguments(demo, model_required=False)
     demo.add_argument("--out", default="cgdf-demo", help="directory for run.mcap and run.rrd")
-    demo.set_defaults(func=_demo)
+    demo.set_defaults(func=_demo, n_grasps=150)  # 300 grasps over the two regions
 
 
 def _sampling_arguments(p, *, model_required: bool) -> None:
@@ -69,6 +91,8 @@ def _sampling_arguments(p, *, model_required: bool) -> None:
                    help="energy threshold delta (default: the checkpoint's calibrated value)")
     p.add_argument("--reject-collisions", action="store_true",
                    help="drop grasps the exact mesh says collide before assembling arm sets")
+    p.add_argument("--rank", default="energy", choices=("energy", "force-closure"),
+                   help="rank arm sets by summed energy or by force closure of their contacts")
     p.add_argument("--marker-every", type=int, default=1,
                    help="log gripper markers every N steps (exact state is logged every step)")
     p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")

@@ -73,7 +73,7 @@ case "$task" in
   env)
     setup; echo "$venv" ;;
   demo)
-    setup; "$venv/bin/cgdf" geometry-demo "$@" ;;
+    setup; "$venv/bin/cgdf" demo "$@" ;;
   test)
     setup
     log "cargo tests (cgdf-kin)"

@@ -83,7 +83,16 @@ class GlobalEncoder(nn.Module):
         x = self.trunk(coords)
         for k, block in enumerate(self.blocks):
             if k > 0:
-                x = torch.cat([x, x.mean(dim=-1, keepdim=True).expand_as(x)], dim=1)
+                x = torch.cat([x, vn_scale_norm(x.mean(dim=-1, keepdim=True)).expand_as(x)], dim=1)
             x = block(x)
-        code = self.head(self.act(x.mean(dim=-1, keepdim=True)))  # (B, c_dim, 3, 1)
-        return code.reshape(code.shape[0], -1)
+        code = self.head(self.act(vn_scale_norm(x.mean(dim=-1, keepdim=True))))  # (B, c_dim, 3, 1)
+        return vn_scale_norm(code).reshape(code.shape[0], -1)
+
+
+def vn_scale_norm(x: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """Divides vector features ``(B, C, 3, ...)`` by their mean vector length over channels.
+
+    Means of equivariant vectors over a centred cloud nearly cancel (measured: a global code of
+    ~1e-4 that the decoder could not use); rescaling by an invariant restores a usable size and
+    keeps equivariance."""
+    return x / (x.norm(dim=2, keepdim=True).mean(dim=1, keepdim=True) + eps)

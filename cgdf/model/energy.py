@@ -94,7 +94,8 @@ class GraspEnergyModel(nn.Module):
                                            unet_depth=c.unet_depth, unet_width=c.unet_width)
         else:
             self.encoder = GlobalEncoder(hidden=c.vn_hidden, c_dim=c.c_dim, n_blocks=c.n_blocks, k=c.knn)
-        self.mlp = FeatureMLP(self.encoder.out_dim, c)
+        latent_dim = self.encoder.out_dim if c.arch == "cgdf" else invariant_dim(c.c_dim)
+        self.mlp = FeatureMLP(latent_dim, c)
         self.head = nn.Sequential(
             nn.Linear(c.n_points * c.point_features, c.energy_hidden),
             nn.LayerNorm(c.energy_hidden), nn.SiLU(), nn.Linear(c.energy_hidden, 1))
@@ -140,7 +141,7 @@ class GraspEnergyModel(nn.Module):
         if latent.features.ndim == 5:
             lat = sample_planes(latent.features, coords)
         else:
-            lat = latent.features.unsqueeze(1).expand(-1, coords.shape[1], -1)
+            lat = global_invariants(latent.features, coords)
         return self.mlp(lat, coords, k)
 
     def sdf(self, latent: ShapeLatent, points: torch.Tensor) -> torch.Tensor:
@@ -165,6 +166,25 @@ class GraspEnergyModel(nn.Module):
         """Energy ``(B, G)`` of gripper poses ``(B, G, 4, 4)`` (object frame, m)."""
         centers, rotations = pose_to_center_rotation(poses, self.grasp_center)
         return self.energy_at(latent, centers, rotations, k)
+
+
+def invariant_dim(c_dim: int) -> int:
+    return c_dim + c_dim * (c_dim + 1) // 2
+
+
+def global_invariants(code: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+    """Rotation-invariant features ``(B, M, c + c(c+1)/2)`` of a global VN code ``(B, 3c)`` at
+    query points ``(B, M, 3)``: the code vectors' dot products with the point and with each
+    other (as the vector-neuron occupancy decoder). Feeding the raw equivariant code to an MLP
+    would leave it to learn rotation invariance from augmentation alone."""
+    b, m, _ = coords.shape
+    z = code.reshape(b, -1, 3)
+    c = z.shape[1]
+    dots = torch.einsum("bcj,bmj->bmc", z, coords)
+    gram = z @ z.transpose(1, 2)
+    iu = torch.triu_indices(c, c, device=code.device)
+    pairs = gram[:, iu[0], iu[1]].unsqueeze(1).expand(b, m, -1)
+    return torch.cat([dots, pairs], dim=-1)
 
 
 def closing_points(gripper, n: int) -> np.ndarray:

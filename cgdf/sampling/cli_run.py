@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+import cgdf
 from cgdf.diffusion.langevin import LangevinSchedule
 from cgdf.runlog.sink import FanOut, RunEnd, RunInfo
 from cgdf.sampling.inputs import SampleInput, from_object, load_input
@@ -90,12 +91,10 @@ def execute(args, inp: SampleInput, out: Path, rrd: str | None, spawn: bool) -> 
     guidance = "none" if not regions else args.guidance
     schedule = _schedule(args)
     config = SamplerConfig(n_grasps=args.n_grasps, guidance=guidance, schedule=schedule,
-                           seed=args.seed, threshold=threshold)
+                           seed=args.seed)
     reject = args.reject_collisions
     if reject and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
-    import cgdf
-
     metadata = {"input": inp.name, "model": str(args.model), "model_hash": model_hash(args.model),
                 "arch": model.config.arch, "seed": args.seed, "guidance": guidance,
                 "regions": specs, "cgdf_version": cgdf.__version__,
@@ -108,12 +107,13 @@ def execute(args, inp: SampleInput, out: Path, rrd: str | None, spawn: bool) -> 
     try:
         result = run(model, inp.cloud, regions, config, threshold=threshold, sink=sink,
                      mesh=inp.mesh(), reject_collisions=reject, region_names=names,
-                     metadata=metadata,
+                     metadata=metadata, rank_by=args.rank.replace("-", "_"),
                      mesh_arrays=(inp.vertices, inp.faces) if inp.has_mesh else None)
     finally:
         sink.close()
     h5 = write_samples(out.with_suffix(".h5"), result, object_file=inp.name, regions=regions,
-                       cloud=inp.cloud, metadata=metadata)
+                       cloud=inp.cloud, metadata=metadata,
+                       mesh=(inp.vertices, inp.faces) if inp.has_mesh else None)
     _print_summary(out, h5, rrd, result.summary, inp.has_mesh)
     return result.summary
 
@@ -132,7 +132,9 @@ def _print_summary(out: Path, h5: Path, rrd: str | None, s: dict, has_mesh: bool
     else:
         print("  collision and force-closure metrics need a mesh (the input is a point cloud)")
     if s["sets"]:
-        print(f"  {s['sets']} arm sets; best: grasps {s['best_set']} energy {s['best_set_energy']:.2f}")
+        closed = (f"; {s['sets_force_closed']:.0%} force-closed" if "sets_force_closed" in s else "")
+        print(f"  {s['sets']} arm sets{closed}; best: grasps {s['best_set']} "
+              f"energy {s['best_set_energy']:.2f}")
     else:
         print("  no valid arm set (no kept grasps that keep the grippers apart)")
     print(f"  grasps and sets: {h5}" + (f"; rerun: {rrd}" if rrd else ""))

@@ -14,7 +14,8 @@ from cgdf.sampling.run import RunOutput
 
 
 def write_samples(path: str | os.PathLike, out: RunOutput, *, object_file: str,
-                  regions: list[np.ndarray], cloud: np.ndarray, metadata: dict) -> Path:
+                  regions: list[np.ndarray], cloud: np.ndarray, metadata: dict,
+                  mesh: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
     """Writes atomically (a temporary file renamed into place)."""
     import h5py
 
@@ -35,6 +36,8 @@ def write_samples(path: str | os.PathLike, out: RunOutput, *, object_file: str,
         if out.on_target is not None:
             s["on_target"] = out.on_target
         f["cgdf/cloud"] = cloud
+        if mesh is not None:
+            f["cgdf/mesh/vertices"], f["cgdf/mesh/faces"] = mesh[0], np.asarray(mesh[1], np.int64)
         if regions:
             f["cgdf/regions/indices"] = np.concatenate(regions).astype(np.int64)
             f["cgdf/regions/sizes"] = np.array([len(x) for x in regions], dtype=np.int64)

@@ -8,14 +8,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cgdf import kin
+from cgdf.eval.metrics import target_grasps
 from cgdf.model import GraspEnergyModel
 from cgdf.runlog.sink import RunEnd, RunInfo
 from cgdf.sampling.arm_sets import ArmSet, assemble
 from cgdf.sampling.sampler import SampleResult, SamplerConfig, sample
-
-TARGET_DISTANCE = 0.06
-"""A grasp is on target when its centre lies within this (m, the finger length) of the
-nearest region point (the paper's TG)."""
 
 
 @dataclass
@@ -23,35 +20,26 @@ class RunOutput:
     result: SampleResult
     collision_free: np.ndarray | None
     on_target: np.ndarray | None
+    """``(R, G)``: centre within 6 cm of the grasp's region (TG)."""
     sets: list[ArmSet]
     summary: dict
-
-
-def grasp_centres(poses: np.ndarray, gripper: str = "da2") -> np.ndarray:
-    g = kin.Gripper.named(gripper)
-    poses = np.asarray(poses)
-    return poses[..., :3, :3] @ g.grasp_center + poses[..., :3, 3]
-
-
-def on_target(poses: np.ndarray, region_points: np.ndarray, gripper: str = "da2",
-              distance: float = TARGET_DISTANCE) -> np.ndarray:
-    """Whether each grasp ``(G, 4, 4)`` has its centre within ``distance`` of a region point."""
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(region_points).query(grasp_centres(poses, gripper))
-    return d <= distance
 
 
 def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
         config: SamplerConfig, *, threshold: float, sink=None, mesh: kin.Mesh | None = None,
         reject_collisions: bool = False, region_names: list[str] | None = None,
-        metadata: dict | None = None, max_sets: int = 10,
+        metadata: dict | None = None, max_sets: int = 10, rank_by: str = "energy",
         mesh_arrays: tuple[np.ndarray, np.ndarray] | None = None) -> RunOutput:
     """Samples, checks and assembles; ``sink`` (a :class:`~cgdf.runlog.sink.StepSink`) sees it
     all. ``reject_collisions`` needs ``mesh``: colliding grasps then take no part in arm sets
-    (the summary reports the numbers with and without)."""
+    (the summary reports the numbers with and without). ``rank_by="force_closure"`` (needs
+    ``mesh``) ranks arm sets by the friction-cone closure of their jaw contacts."""
     if reject_collisions and mesh is None:
         raise ValueError("reject_collisions needs the object's mesh (a point cloud has none)")
+    if rank_by not in ("energy", "force_closure"):
+        raise ValueError(f"rank_by: expected 'energy' or 'force_closure', got {rank_by!r}")
+    if rank_by == "force_closure" and mesh is None:
+        raise ValueError("ranking by force closure needs the object's mesh (a point cloud has none)")
     gripper = model.config.gripper
     cloud = np.asarray(cloud, dtype=np.float64)
     names = region_names or [f"region_{i}" for i in range(len(regions))]
@@ -69,12 +57,13 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
         free = ~kin.Gripper.named(gripper).in_collision(mesh, flat).reshape(result.kept.shape)
     target = None
     if regions:
-        target = np.stack([on_target(result.poses[i], cloud[r], gripper)
+        target = np.stack([target_grasps(result.poses[i], cloud[r], gripper=gripper)
                            for i, r in enumerate(regions)])
     usable = result.kept.copy()
     if reject_collisions:
         usable &= free
-    sets = assemble(result.poses, result.e_full, usable, gripper=gripper, max_sets=max_sets)
+    sets = assemble(result.poses, result.e_full, usable, gripper=gripper, max_sets=max_sets,
+                    mesh=mesh if rank_by == "force_closure" else None)
     summary = _summary(result, free, target, sets, reject_collisions, names)
     if sink is not None:
         k = result.poses.shape[0]
@@ -100,6 +89,8 @@ def _summary(result: SampleResult, free, target, sets, reject: bool, names: list
     if sets:
         s["best_set_energy"] = sets[0].energy
         s["best_set"] = list(sets[0].grasps)
+        if sets[0].fc_closed is not None:
+            s["sets_force_closed"] = float(np.mean([x.fc_closed for x in sets]))
     return s
 
 

@@ -17,7 +17,7 @@ file formats.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -39,9 +39,6 @@ class SamplerConfig:
     seed: int = 0
     margin: float = 0.05
     """Start centres in the object's box grown by this much (m)."""
-    threshold: float | None = None
-    """δ for the naive mode's filter (and the kept share reported by every mode); ``None``: the
-    checkpoint's calibrated value."""
 
     def __post_init__(self) -> None:
         if self.guidance not in GUIDANCES:
@@ -73,7 +70,6 @@ class SampleResult:
     kept: np.ndarray  # (R, G) bool: e′ < δ (and e″ < δ with a region)
     threshold: float
     steps: int
-    extra: dict = field(default_factory=dict)
 
 
 def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray] | None,
@@ -81,7 +77,8 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
     """Samples ``config.n_grasps`` grasps per region on ``cloud (N, 3)`` (object frame, m).
 
     ``regions`` are index arrays into the cloud (``None`` or empty for unconstrained sampling,
-    which then needs ``guidance="none"``). ``threshold`` is δ.
+    which then needs ``guidance="none"``). ``threshold`` is δ: the naive mode keeps grasps with
+    ``e′ < δ`` and ``e″ < δ``, and every mode reports that kept share.
     """
     cloud_t = _as_cloud(cloud)
     constrained = bool(regions)

@@ -138,3 +138,29 @@ def test_presets_have_the_stated_sizes():
         preset("huge")
     with pytest.raises(ValueError, match="arch: expected one of"):
         preset("small", "pointnet")
+
+
+def test_global_code_keeps_its_size_and_rotates_with_the_cloud():
+    """Mean-pooled vector features of a centred cloud nearly cancel; the baseline's code is
+    rescaled so the decoder can use it, without losing equivariance."""
+    torch.manual_seed(0)
+    model = GraspEnergyModel.from_config(replace(TINY, arch="se3diff"))
+    coords = _cloud(b=1) / TINY.plane_half_extent
+    rot = random_rotations((1,), torch.Generator().manual_seed(2))[0]
+    with torch.no_grad():
+        code = model.encoder(coords).reshape(1, -1, 3)
+        turned = model.encoder(coords @ rot.T).reshape(1, -1, 3)
+    assert code.norm(dim=-1).mean().item() == pytest.approx(1.0, rel=1e-3)
+    assert torch.allclose(turned, code @ rot.T, atol=1e-4)
+
+
+def test_global_decoder_features_are_rotation_invariant():
+    from cgdf.model.energy import global_invariants, invariant_dim
+
+    g = torch.Generator().manual_seed(4)
+    code, points = torch.randn(2, 5 * 3, generator=g), torch.randn(2, 7, 3, generator=g)
+    rot = random_rotations((1,), g)[0]
+    turned = (code.reshape(2, 5, 3) @ rot.T).reshape(2, 15)
+    feats = global_invariants(code, points)
+    assert feats.shape == (2, 7, invariant_dim(5))
+    assert torch.allclose(global_invariants(turned, points @ rot.T), feats, atol=1e-5)

@@ -79,9 +79,9 @@ def test_part_guidance_puts_grasps_on_the_target(model, chair):
     free = _run(model, chair, [], "none")
     part = _run(model, chair, regions, "part")
     naive = _run(model, chair, regions, "naive")
-    from cgdf.sampling.run import on_target
+    from cgdf.eval.metrics import target_grasps
 
-    free_on = on_target(free.result.poses[0], chair.cloud[regions[0]]).mean()
+    free_on = target_grasps(free.result.poses[0], chair.cloud[regions[0]]).mean()
     assert part.summary["on_target"] > max(3 * free_on, 0.2), (free_on, part.summary)
     assert naive.summary["on_target"] > free_on
     for out in (free, part, naive):
@@ -252,9 +252,10 @@ def test_sample_command_writes_log_grasps_and_summary(fitted_chair, chair_only, 
     h5 = chair_only / "grasps" / "chair_000000.h5"
     assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
                  "--region-file", str(regions), "--n-grasps", "12", "--steps", "8",
-                 "--fit-steps", "2", "--rerun", str(tmp_path / "run.rrd"), "--no-progress"]) == 0
+                 "--fit-steps", "2", "--rerun", str(tmp_path / "run.rrd"), "--no-progress",
+                 "--rank", "force-closure", "--threshold", "1e9"]) == 0
     text = capsys.readouterr().out
-    assert "on target" in text and "next: cgdf-explore" in text
+    assert "on target" in text and "next: cgdf-explore" in text and "force-closed" in text
     back = read_run(out)
     assert back.complete and back.region_names == ["seat", "anywhere"]
     with h5py.File(out.with_suffix(".h5")) as f:

@@ -1,0 +1,67 @@
+"""Sampling benchmarks: 300 part-guided grasps on a procedural chair with the shipped small model,
+with and without the full per-step log, and the same workload on the paper-size architecture
+(random weights, our code) as the reference.
+
+Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT]``.
+Goals on the 2-core machine: <= 15 s for 300 grasps with logging, logging overhead <= 10 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cgdf.checkpoint import load_model
+from cgdf.model import GraspEnergyModel, preset
+from cgdf.objects import make_procedural
+from cgdf.runlog.mcap_log import McapRunLog
+from cgdf.sampling.inputs import from_object
+from cgdf.sampling.models import DEFAULT_MODEL
+from cgdf.sampling.regions import random_regions
+from cgdf.sampling.run import run
+from cgdf.sampling.sampler import SamplerConfig
+
+
+def timed(model, inp, regions, n, log_path: Path | None) -> tuple[float, int]:
+    sink = McapRunLog(log_path) if log_path else None
+    t = time.perf_counter()
+    run(model, inp.cloud, regions, SamplerConfig(n_grasps=n, guidance="part"), threshold=0.0,
+        sink=sink, mesh=inp.mesh(), mesh_arrays=(inp.vertices, inp.faces) if log_path else None)
+    if sink is not None:
+        sink.close()
+    seconds = time.perf_counter() - t
+    return seconds, (log_path.stat().st_size if log_path else 0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default=str(DEFAULT_MODEL))
+    parser.add_argument("--n-grasps", type=int, default=300, help="grasps in all (two regions)")
+    args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    model, _ = load_model(args.model)
+    inp = from_object(make_procedural("chair", 0))
+    regions = random_regions(inp.cloud, 2, 100, np.random.default_rng(0))
+    per_region = args.n_grasps // 2
+    with tempfile.TemporaryDirectory() as tmp:
+        timed(model, inp, regions, 8, None)  # warm-up
+        bare, _ = timed(model, inp, regions, per_region, None)
+        logged, size = timed(model, inp, regions, per_region, Path(tmp) / "run.mcap")
+        print(f"1. {args.n_grasps} part-guided grasps, 2 regions, 120 steps x 2 updates "
+              f"(small model, {Path(args.model).name})")
+        print(f"  without log {bare:6.2f} s   with MCAP log {logged:6.2f} s ({size / 2**20:.1f} MB)   "
+              f"overhead {100 * (logged / bare - 1):+5.1f} %   goal 15 s -> {15 / logged:.1f}x")
+        torch.manual_seed(0)
+        paper = GraspEnergyModel.from_config(preset("paper")).eval()
+        reference, _ = timed(paper, inp, regions, per_region, None)
+        print("2. the same workload on the paper-size architecture (random weights)")
+        print(f"  paper {reference:6.2f} s   small {bare:6.2f} s   ratio {reference / bare:5.1f}x")
+
+
+if __name__ == "__main__":
+    main()

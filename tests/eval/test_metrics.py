@@ -1,0 +1,117 @@
+"""TG on hand-made grasps at known distances; dual-arm FC on analytic bar cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from cgdf import kin
+from cgdf.eval.metrics import dual_arm_force_closure, sample_efficiency, target_grasps
+
+HAND = kin.Gripper.named("da2")
+
+
+def grasp_at(centre, approach=(0.0, 0.0, -1.0), closing=(0.0, 1.0, 0.0)) -> np.ndarray:
+    """A pose whose grasp centre is ``centre``, closing along ``closing``, approaching along
+    ``approach`` (gripper x and y)."""
+    x, y = np.asarray(closing, float), np.asarray(approach, float)
+    h = np.eye(4)
+    h[:3, :3] = np.stack([x, y, np.cross(x, y)], axis=1)
+    h[:3, 3] = np.asarray(centre, float) - h[:3, :3] @ HAND.grasp_center
+    return h
+
+
+@pytest.fixture(scope="module")
+def bar() -> kin.Mesh:
+    """A 0.8 m bar, 4 cm across (y) and 4 cm high (z), centred at the origin."""
+    return kin.Mesh.from_trimesh(trimesh.creation.box(extents=(0.8, 0.04, 0.04)))
+
+
+def test_target_grasps_at_known_distances():
+    region = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])
+    poses = np.stack([grasp_at((0.1, 0.05, 0.0)), grasp_at((0.1, 0.0, 0.061)),
+                      grasp_at((-0.059, 0.0, 0.0)), grasp_at((0.3, 0.3, 0.3))])
+    assert target_grasps(poses, region).tolist() == [True, False, True, False]
+    assert target_grasps(poses, region, distance=0.2).tolist() == [True, True, True, False]
+    with pytest.raises(ValueError, match="region_points"):
+        target_grasps(poses, np.zeros((0, 3)))
+
+
+def test_pair_across_the_bar_is_in_force_closure(bar):
+    pair = np.stack([grasp_at((-0.25, 0, 0)), grasp_at((0.25, 0, 0))])[None]
+    fc = dual_arm_force_closure(bar, pair)
+    assert fc.contacts.all() and not fc.collides.any()
+    assert fc.da2_pass.all() and fc.cone_pass.all() and fc.epsilon[0] > 0
+    assert fc.shares() == {"pairs": 1, "collision": 0.0, "fc_da2": 1.0, "fc_cone": 1.0}
+
+
+def test_colliding_missing_and_frictionless_pairs_fail(bar):
+    good = grasp_at((-0.25, 0, 0))
+    inside = grasp_at((0.25, 0, -0.06))  # palm driven into the bar
+    in_air = grasp_at((0.25, 0.3, 0))  # jaws close on nothing
+    pairs = np.stack([np.stack([good, inside]), np.stack([good, in_air]),
+                      np.stack([good, grasp_at((0.25, 0, 0))])])
+    fc = dual_arm_force_closure(bar, pairs)
+    assert fc.collides.tolist() == [True, False, False]
+    assert fc.contacts.tolist() == [False, False, True]
+    assert fc.cone_pass.tolist() == [False, False, True]
+    assert fc.shares()["fc_cone"] == pytest.approx(1 / 3) and fc.shares()["collision"] == pytest.approx(1 / 3)
+    # Antipodal contacts close with any friction (squeezing harder buys more), and with none
+    # four side contacts cannot resist a pull along the bar.
+    assert dual_arm_force_closure(bar, pairs[2:], mu=1e-3).cone_pass.all()
+    assert not dual_arm_force_closure(bar, pairs[2:], mu=0.0).cone_pass.any()
+
+
+def test_bad_inputs(bar):
+    with pytest.raises(ValueError, match=r"pairs: expected shape \(N, 2, 4, 4\)"):
+        dual_arm_force_closure(bar, np.eye(4)[None])
+    assert dual_arm_force_closure(bar, np.zeros((0, 2, 4, 4))).shares()["pairs"] == 0
+    assert sample_efficiency([True, False, False, True]) == 0.5
+    with pytest.raises(ValueError, match="no grasps"):
+        sample_efficiency([])
+
+
+def test_eval_command_on_a_run_and_its_samples_file(fitted_chair, chair_only, tmp_path, capsys):
+    import json
+
+    from cgdf.cli import main
+
+    out = tmp_path / "run.mcap"
+    h5 = chair_only / "grasps" / "chair_000000.h5"
+    assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
+                 "--regions", "2", "--n-grasps", "10", "--steps", "6", "--fit-steps", "2",
+                 "--threshold", "1e9", "--no-progress"]) == 0
+    capsys.readouterr()
+    reports = []
+    for path in (out, out.with_suffix(".h5")):
+        assert main(["eval", str(path), "--json"]) == 0
+        reports.append(json.loads(capsys.readouterr().out))
+    assert reports[0] == reports[1]
+    r = reports[0]
+    assert r["grasps"] == 20 and r["fc_pairs"] == 10 and r["se"] == 1.0
+    from cgdf.eval.run_eval import load_run_grasps
+
+    run = load_run_grasps(out)
+    direct = dual_arm_force_closure(run.mesh, np.stack([run.poses[0], run.poses[1]], 1)).shares()
+    assert (r["fc_da2"], r["fc_cone"], r["fc_collision"]) == (
+        direct["fc_da2"], direct["fc_cone"], direct["collision"])
+    assert len(r["tg_per_region"]) == 2
+    assert main(["eval", str(out), "--metrics", "tg,gsr"]) == 2
+    assert "unknown ['gsr']" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "none.mcap")]) == 2
+    assert "no such run" in capsys.readouterr().err
+
+
+def test_eval_errors_for_cloud_runs_and_single_regions(fitted_chair, tmp_path, capsys):
+    from cgdf.cli import main
+
+    np.save(tmp_path / "cloud.npy", np.random.default_rng(0).uniform(-0.2, 0.2, (500, 3)))
+    out = tmp_path / "cloud.mcap"
+    assert main(["sample", str(tmp_path / "cloud.npy"), "--model", str(fitted_chair), "--out",
+                 str(out), "--regions", "1", "--n-grasps", "4", "--steps", "3", "--fit-steps",
+                 "1", "--threshold", "0", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(out), "--metrics", "fc"]) == 2
+    assert "FC needs the object's mesh" in capsys.readouterr().err
+    assert main(["eval", str(out), "--metrics", "tg,se"]) == 0
