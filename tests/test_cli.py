@@ -54,5 +54,6 @@ def test_errors_are_reported_not_raised(tmp_path):
     assert missing.returncode == 2 and "error" in missing.stderr and "Traceback" not in missing.stderr
     bad = run("cgdf", "geometry-demo", "--gripper", "panda", "--n-poses", "10")
     assert bad.returncode == 2 and 'unknown gripper "panda"' in bad.stderr
-    replay = run("cgdf-explore", str(tmp_path / "run.mcap"))
-    assert replay.returncode == 2 and "cannot replay runs yet" in replay.stderr
+    replay = run("cgdf-explore", str(tmp_path / "run.mcap"), "--summary")
+    assert replay.returncode == 2 and "no such run log" in replay.stderr
+    assert "Traceback" not in replay.stderr

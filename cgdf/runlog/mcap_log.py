@@ -278,6 +278,9 @@ def read_run(path: str | os.PathLike) -> RunLog:
         else:
             final = {**arrays, **attrs}
     if run is None:
+        if not indexed:
+            raise RunLogError(f"{path}: the file ends before the run's first record is complete "
+                              f"({'; '.join(problems)})")
         raise RunLogError(f"{path}: an MCAP file, but not a cgdf run log (no /cgdf/run record)")
     arrays, attrs = run
     regions = []

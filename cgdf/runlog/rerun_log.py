@@ -24,17 +24,21 @@ class RerunRunLog:
     opens the native viewer. ``prefix`` puts the run under an entity path (for comparisons)."""
 
     def __init__(self, path: str | os.PathLike | None = None, *, spawn: bool = False,
-                 prefix: str = "", marker_every: int = 1, application_id: str = "cgdf") -> None:
+                 prefix: str = "", marker_every: int = 1, application_id: str = "cgdf",
+                 stream=None) -> None:
         import rerun as rr
 
-        if path is None and not spawn:
-            raise ValueError("rerun log: give a file path or spawn=True")
         self.rr = rr
-        self.stream = rr.RecordingStream(application_id)
-        if path is not None:
-            self.stream.save(str(path))
-        if spawn:
-            self.stream.spawn()
+        self._owns_stream = stream is None
+        if stream is None:
+            if path is None and not spawn:
+                raise ValueError("rerun log: give a file path or spawn=True")
+            stream = rr.RecordingStream(application_id)
+            if path is not None:
+                stream.save(str(path))
+            if spawn:
+                stream.spawn()
+        self.stream = stream
         self.prefix = prefix.rstrip("/")
         self.marker_every = marker_every
         self._segments: np.ndarray | None = None
@@ -94,8 +98,9 @@ class RerunRunLog:
                     gripper_strips(poses, self._segments), colors=[250, 200, 30], radii=0.002))
 
     def close(self) -> None:
-        self.stream.flush()
-        self.stream.disconnect()
+        if self._owns_stream:  # a shared stream is closed by its owner
+            self.stream.flush()
+            self.stream.disconnect()
 
 
 def _palette(i: int) -> list[int]:

@@ -1,0 +1,25 @@
+"""Two short real runs (and one longer) sampled with the tiny fitted model."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.model.conftest import chair_only, fitted_chair, tiny_data  # noqa: F401
+
+
+def _sample(fitted_chair, chair_only, out, seed, steps="6"):
+    from cgdf.cli import main
+
+    assert main(["sample", str(chair_only / "grasps" / "chair_000000.h5"), "--model",
+                 str(fitted_chair), "--out", str(out), "--regions", "2", "--n-grasps", "8",
+                 "--steps", steps, "--fit-steps", "2", "--seed", str(seed), "--no-progress"]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def runs(fitted_chair, chair_only, tmp_path_factory):
+    root = tmp_path_factory.mktemp("runs")
+    return {"a": _sample(fitted_chair, chair_only, root / "a.mcap", 1),
+            "a_again": _sample(fitted_chair, chair_only, root / "a_again.mcap", 1),
+            "b": _sample(fitted_chair, chair_only, root / "b.mcap", 2),
+            "long": _sample(fitted_chair, chair_only, root / "long.mcap", 1, steps="10")}
