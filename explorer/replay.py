@@ -97,10 +97,22 @@ def _replay(stream, run: RunLog, name: str, align: bool, marker_every: int) -> N
 
 
 def step_stats(run: RunLog) -> list[dict]:
-    """Per step: mean and min of e′ and e″ (over all regions), the active-part share, step size."""
+    """Per step: mean and min of e′ and e″ (over all regions), the active-part share, step size,
+    the on-target share (TG, with regions) and the share under the run's threshold δ."""
+    from cgdf.eval.metrics import target_grasps
+
+    threshold = run.metadata.get("threshold")
     out = []
     for s in run.steps:
         row = {"step": int(s["step"]), "k": float(s["k"]), "step_size": float(s["step_size"])}
+        if run.regions:
+            row["tg"] = float(np.mean([target_grasps(s["poses"][i], run.cloud[r]).mean()
+                                       for i, r in enumerate(run.regions)]))
+        if threshold is not None:
+            kept = s["e_full"] < threshold
+            if run.regions:
+                kept &= s["e_part"] < threshold
+            row["kept"] = float(kept.mean())
         for key in ("e_full", "e_part"):
             v = s[key][np.isfinite(s[key])]
             row[f"{key}_mean"] = float(v.mean()) if len(v) else float("nan")
@@ -119,9 +131,10 @@ def summary(run: RunLog, ranges: int = 4) -> dict:
         if len(idx) == 0:
             continue
         rows = [stats[i] for i in idx]
+        keys = [k for k in ("e_full_mean", "e_part_mean", "active_part", "step_size", "tg",
+                            "kept") if k in rows[0]]
         per_range.append({"steps": [rows[0]["step"], rows[-1]["step"]],
-                          **{k: float(np.nanmean([r[k] for r in rows]))
-                             for k in ("e_full_mean", "e_part_mean", "active_part", "step_size")}})
+                          **{k: float(np.nanmean([r[k] for r in rows])) for k in keys}})
     return {"file": str(run.path), "complete": run.complete, "problems": run.problems,
             "steps": len(stats), "metadata": run.metadata, "final": run.summary,
             "ranges": per_range}
@@ -154,10 +167,14 @@ def format_summary(name: str, s: dict) -> str:
     lines.append("  " + ", ".join(f"{k} {meta[k]}" for k in keys if k in meta))
     for p in s["problems"]:
         lines.append(f"  ! {p}")
-    lines.append(f"  {'steps':>11}  {'mean e′':>9}  {'mean e″':>9}  {'part active':>11}  {'step size':>9}")
+    lines.append(f"  {'steps':>11}  {'mean e′':>9}  {'mean e″':>9}  {'part active':>11}  "
+                 f"{'step size':>9}  {'on target':>9}  {'kept':>6}")
     for r in s["ranges"]:
+        tg = f"{r['tg']:9.1%}" if "tg" in r else f"{'-':>9}"
+        kept = f"{r['kept']:6.1%}" if "kept" in r else f"{'-':>6}"
         lines.append(f"  {r['steps'][0]:>5}-{r['steps'][1]:<5}  {r['e_full_mean']:9.3f}  "
-                     f"{r['e_part_mean']:9.3f}  {r['active_part']:11.1%}  {r['step_size']:9.4f}")
+                     f"{r['e_part_mean']:9.3f}  {r['active_part']:11.1%}  {r['step_size']:9.4f}  "
+                     f"{tg}  {kept}")
     f = s["final"]
     if f:
         tg = f" on target {f['on_target']:.1%}," if "on_target" in f else ""

@@ -51,6 +51,17 @@ def test_summary_matches_the_log(runs, capsys):
     expected = np.mean([log.steps[i]["e_full"].mean() for i in idx])
     assert abs(first["e_full_mean"] - expected) < 1e-5
     assert s["final"]["kept"] == log.summary["kept"]
+    from cgdf.eval.metrics import target_grasps
+
+    last = s["ranges"][-1]
+    tg = [np.mean([target_grasps(log.steps[j]["poses"][i], log.cloud[r]).mean()
+                   for i, r in enumerate(log.regions)])
+          for j in range(last["steps"][0], last["steps"][1] + 1)]
+    assert last["tg"] == pytest.approx(np.mean(tg))
+    delta = log.metadata["threshold"]
+    kept = [np.mean((log.steps[j]["e_full"] < delta) & (log.steps[j]["e_part"] < delta))
+            for j in range(last["steps"][0], last["steps"][1] + 1)]
+    assert last["kept"] == pytest.approx(np.mean(kept))
     assert main([str(runs["a"]), str(runs["b"]), "--summary"]) == 0
     text = capsys.readouterr().out
     assert "seed 1" in text and "seed 2" in text and "first differ at step 0" in text
