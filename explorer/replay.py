@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -13,21 +12,7 @@ import numpy as np
 from cgdf.runlog.mcap_log import RunLog, read_run
 from cgdf.runlog.rerun_log import RerunRunLog
 from cgdf.runlog.sink import RunEnd, RunInfo
-
-
-@dataclass
-class _Step:
-    """A logged step with the attributes the rerun sink reads."""
-
-    step: int
-    k: float
-    sigma: float
-    step_size: float
-    poses: np.ndarray
-    e_full: np.ndarray
-    e_part: np.ndarray
-    active_part: np.ndarray
-    grad_norm: np.ndarray
+from cgdf.sampling.sampler import StepRecord
 
 
 def run_names(paths: list[str | os.PathLike]) -> list[str]:
@@ -84,7 +69,7 @@ def _replay(stream, run: RunLog, name: str, align: bool, marker_every: int) -> N
     for s in run.steps:
         if align:
             stream.set_time("noise_level", sequence=int(round(1000 * (1 - s["k"]))))
-        sink.step(_Step(**{k: s[k] for k in _Step.__dataclass_fields__}))
+        sink.step(StepRecord(**{k: s[k] for k in StepRecord.__dataclass_fields__}))
     if run.final is not None:
         f = run.final
         sink.finish(RunEnd(f["poses"], f["e_full"], f["e_part"], f["kept"],

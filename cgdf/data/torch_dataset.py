@@ -133,7 +133,7 @@ def hard_negatives(mesh, grasps: np.ndarray, n: int, rng: np.random.Generator, *
     returned as they are."""
     from cgdf import kin
     from cgdf.eval.grasp_checks import check_grasps
-    from cgdf.kin import se3_exp
+    from cgdf.kin import so3_exp
 
     g = kin.Gripper.named(gripper)
     found: list[np.ndarray] = []
@@ -144,9 +144,8 @@ def hard_negatives(mesh, grasps: np.ndarray, n: int, rng: np.random.Generator, *
         center = base[:, :3, 3] + rot @ g.grasp_center
         push = rot[:, :, 1] * rng.uniform(0, 2 * shift, size=(len(base), 1))
         center = center + rng.normal(scale=shift, size=center.shape) + push
-        twist = np.concatenate([np.zeros((len(base), 3)), rng.normal(scale=turn, size=(len(base), 3))], 1)
         moved = base.copy()
-        moved[:, :3, :3] = se3_exp(twist)[:, :3, :3] @ rot
+        moved[:, :3, :3] = so3_exp(rng.normal(scale=turn, size=(len(base), 3))) @ rot
         moved[:, :3, 3] = center - moved[:, :3, :3] @ g.grasp_center
         found.extend(moved[~check_grasps(mesh, moved, gripper=gripper).success])
         if len(found) >= n:

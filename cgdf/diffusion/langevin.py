@@ -13,8 +13,7 @@ from typing import Callable
 
 import torch
 
-from cgdf.diffusion.score import K_MIN, energy_and_score, random_rotations, sigma, so3_exp
-from cgdf.model.energy import GraspEnergyModel, ShapeLatent
+from cgdf.diffusion.score import K_MIN, random_rotations, sigma, so3_exp
 
 
 @dataclass(frozen=True)
@@ -58,12 +57,6 @@ class StepState:
 EnergyFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
-def default_energy_fn(model: GraspEnergyModel, latent: ShapeLatent) -> EnergyFn:
-    def fn(c, r, k):
-        return energy_and_score(model, latent, c, r, k)
-    return fn
-
-
 def initial_grasps(lo: torch.Tensor, hi: torch.Tensor, n: int, generator: torch.Generator):
     """Grasp centres uniform in the box ``[lo, hi]`` ``(B, 3)`` and uniform rotations."""
     b = lo.shape[0]
@@ -76,8 +69,8 @@ def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor
              schedule: LangevinSchedule = LangevinSchedule(),
              generator: torch.Generator | None = None,
              on_step: Callable[[StepState], None] | None = None):
-    """Runs the schedule from the given grasps; returns final centres, rotations and energies
-    at ``k_min``. ``on_step`` sees each outer step's starting state."""
+    """Runs the schedule from the given grasps; returns the final centres and rotations (the
+    caller evaluates what it needs there). ``on_step`` sees each outer step's starting state."""
     c, r = centers.detach(), rotations.detach()
     for t, (k, step, noise) in enumerate(schedule.phases()):
         kk = torch.full(c.shape[:2], k, device=c.device)
@@ -91,25 +84,5 @@ def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor
                                                                  device=c.device)
             c = (c + unit * delta[..., :3]).detach()
             r = (so3_exp(delta[..., 3:]) @ r).detach()
-    kk = torch.full(c.shape[:2], K_MIN, device=c.device)
-    e, _ = energy_fn(c, r, kk)
-    return c, r, e.detach()
+    return c, r
 
-
-def sample_grasps(model: GraspEnergyModel, cloud: torch.Tensor, n: int, *,
-                  schedule: LangevinSchedule = LangevinSchedule(), seed: int = 0,
-                  margin: float = 0.05):
-    """Unconstrained grasps ``(B, n)`` on clouds ``(B, N, 3)`` (m): encoded once, started
-    uniformly in the cloud's box grown by ``margin``. Returns ``(poses (B, n, 4, 4), energy)``."""
-    from cgdf.model.energy import center_rotation_to_pose
-
-    model.eval()
-    generator = torch.Generator(device=cloud.device).manual_seed(seed)
-    with torch.no_grad():
-        latent = model.encode(cloud)
-    lo = cloud.amin(dim=1) - margin
-    hi = cloud.amax(dim=1) + margin
-    c0, r0 = initial_grasps(lo, hi, n, generator)
-    c, r, e = langevin(default_energy_fn(model, latent), c0, r0,
-                       model.config.translation_unit, schedule, generator)
-    return center_rotation_to_pose(c, r, model.grasp_center), e

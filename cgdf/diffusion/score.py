@@ -11,6 +11,8 @@ gripper about its own grasp centre, not about the object origin. The score is
 
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
 
 from cgdf.diffusion.schedule import K_MIN, SCHEDULE_BASE, sigma  # noqa: F401 (re-exported)
@@ -67,17 +69,24 @@ def perturb(centers: torch.Tensor, rotations: torch.Tensor, k: torch.Tensor, z: 
     return centers + unit * s * z[..., :3], so3_exp(s * z[..., 3:]) @ rotations
 
 
-def energy_and_score(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
-                     rotations: torch.Tensor, k: torch.Tensor, *, create_graph: bool = False):
-    """Energy ``(B, G)`` and its gradient ``(B, G, 6)`` w.r.t. the tangent ``v`` at 0."""
+def tangent_gradient(energy: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                     centers: torch.Tensor, rotations: torch.Tensor, unit: float, *,
+                     create_graph: bool = False):
+    """``energy(c, r) -> (B, G)`` at the grasps, and its gradient ``(B, G, 6)`` w.r.t. the
+    tangent ``v`` at 0 in this module's convention (``c + L·v_t``, ``Exp(v_ω)·R``)."""
     v = torch.zeros(*centers.shape[:-1], 6, dtype=centers.dtype, device=centers.device,
                     requires_grad=True)
     eye = torch.eye(3, dtype=centers.dtype, device=centers.device)
-    c = centers + model.config.translation_unit * v[..., :3]
-    r = (eye + hat(v[..., 3:])) @ rotations
-    e = model.energy_at(latent, c, r, k)
+    e = energy(centers + unit * v[..., :3], (eye + hat(v[..., 3:])) @ rotations)
     (grad,) = torch.autograd.grad(e.sum(), v, create_graph=create_graph)
     return e, grad
+
+
+def energy_and_score(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
+                     rotations: torch.Tensor, k: torch.Tensor, *, create_graph: bool = False):
+    """The model's energy ``(B, G)`` and its tangent gradient ``(B, G, 6)``."""
+    return tangent_gradient(lambda c, r: model.energy_at(latent, c, r, k), centers, rotations,
+                            model.config.translation_unit, create_graph=create_graph)
 
 
 def denoising_loss(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,

@@ -15,10 +15,11 @@ import torch
 from cgdf.data.grasp_file import read_grasp_file
 from cgdf.data.labelling import sample_surface
 from cgdf.data.torch_dataset import good_single_grasps, split_names
-from cgdf.diffusion.langevin import LangevinSchedule, initial_grasps, sample_grasps
+from cgdf.diffusion.langevin import LangevinSchedule, initial_grasps
 from cgdf.diffusion.score import K_MIN
 from cgdf.eval.grasp_checks import check_grasps, energy_auc
 from cgdf.model import GraspEnergyModel
+from cgdf.sampling.sampler import SamplerConfig, sample
 
 
 @dataclass
@@ -60,11 +61,12 @@ def evaluate_object(model: GraspEnergyModel, path: str | os.PathLike, *, n_grasp
     rng = np.random.default_rng(seed)
     cloud_np, _ = sample_surface(f.mesh.vertices, f.mesh.faces, n_points, rng)
     cloud = torch.as_tensor(cloud_np, dtype=torch.float32).unsqueeze(0)
-    model.eval()
-    poses, energy = sample_grasps(model, cloud, n_grasps, schedule=schedule, seed=seed)
+    result = sample(model, cloud_np, None, SamplerConfig(n_grasps=n_grasps, guidance="none",
+                                                         schedule=schedule, seed=seed),
+                    threshold=float("inf"))
     mesh = f.mesh.to_kin()
-    check = check_grasps(mesh, poses[0].double().numpy(), gripper=model.config.gripper)
-    e = energy[0].numpy()
+    check = check_grasps(mesh, result.poses[0], gripper=model.config.gripper)
+    e = result.e_full[0]
     low = e <= np.median(e)
     return ObjectQuality(
         name=f.mesh.name, success=float(check.success.mean()),

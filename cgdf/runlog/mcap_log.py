@@ -78,9 +78,9 @@ class McapRunLog:
             arrays["gripper_segments"] = info.gripper_segments
         self._packed("/cgdf/run", 0, arrays, {"metadata": info.metadata,
                                               "region_names": list(info.region_names)})
-        self._point_cloud("/object/cloud", info.cloud, (0.7, 0.7, 0.7, 1.0))
+        self._point_cloud("/object/cloud", info.cloud)
         for i, r in enumerate(info.regions):
-            self._point_cloud(f"/object/region_{i}", info.cloud[r], _region_colour(i))
+            self._point_cloud(f"/object/region_{i}", info.cloud[r])
         self._writer.flush()
 
     def step(self, record) -> None:
@@ -148,7 +148,8 @@ class McapRunLog:
         ch = self._channel(topic, name, "", b"", "protobuf", "protobuf")
         self._write(ch, t, message.SerializeToString())
 
-    def _point_cloud(self, topic: str, points: np.ndarray, rgba) -> None:
+    def _point_cloud(self, topic: str, points: np.ndarray) -> None:
+        """Positions only (x, y, z float32): viewers colour a cloud by its topic."""
         from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
         from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 
@@ -158,7 +159,6 @@ class McapRunLog:
             msg.fields.add(name=axis, offset=4 * i, type=PackedElementField.FLOAT32)
         msg.data = np.ascontiguousarray(points, dtype="<f4").tobytes()
         self._proto(topic, 0, msg)
-        del rgba  # PointCloud carries no colour without extra fields; viewers colour by topic
 
     def _poses(self, topic: str, t: int, poses: np.ndarray) -> None:
         from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
@@ -202,11 +202,6 @@ def energy_colours(energy: np.ndarray) -> np.ndarray:
     lo, hi = np.quantile(e[finite], [0.05, 0.95])
     u = np.clip((np.where(finite, e, hi) - lo) / max(hi - lo, 1e-12), 0, 1)
     return np.stack([u, 1 - u, 0.2 * np.ones_like(u), np.ones_like(u)], axis=1)
-
-
-def _region_colour(i: int):
-    palette = [(0.1, 0.5, 1.0, 1.0), (1.0, 0.5, 0.1, 1.0), (0.6, 0.2, 0.9, 1.0), (0.1, 0.8, 0.6, 1.0)]
-    return palette[i % len(palette)]
 
 
 def _quaternions(r: np.ndarray) -> np.ndarray:

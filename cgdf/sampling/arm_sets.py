@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cgdf import kin
+from cgdf.eval.metrics import grasp_centres
 
 MAX_COMBINATIONS = 200_000
 """Candidates per region are cut so that candidates^K stays below this."""
@@ -56,8 +57,7 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     valid = np.ones(total.shape, dtype=bool)
     for r, p in enumerate(picks):
         total += _along(energy[r, p], r, k_arms)
-    centres = [poses[r, p][:, :3, :3] @ hand.grasp_center + poses[r, p][:, :3, 3]
-               for r, p in enumerate(picks)]
+    centres = [grasp_centres(poses[r, p], gripper) for r, p in enumerate(picks)]
     for a, b in itertools.combinations(range(k_arms), 2):
         ia, ib = np.meshgrid(np.arange(len(picks[a])), np.arange(len(picks[b])), indexing="ij")
         pa, pb = poses[a, picks[a]][ia.ravel()], poses[b, picks[b]][ib.ravel()]

@@ -24,7 +24,7 @@ import torch
 
 from cgdf.diffusion.langevin import LangevinSchedule, StepState, initial_grasps, langevin
 from cgdf.diffusion.schedule import K_MIN, sigma
-from cgdf.diffusion.score import hat
+from cgdf.diffusion.score import tangent_gradient
 from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
 
 GUIDANCES = ("none", "part", "naive")
@@ -100,7 +100,7 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
         if sink is not None:
             sink.step(energy.record(state))
 
-    c, r, _ = langevin(energy, c0, r0, model.config.translation_unit, config.schedule, g, on_step)
+    c, r = langevin(energy, c0, r0, model.config.translation_unit, config.schedule, g, on_step)
     k = torch.full(c.shape[:2], K_MIN)
     e_full, e_part = energy.both(c, r, k)
     kept = e_full < threshold
@@ -128,33 +128,34 @@ class _GuidedEnergy:
                                            torch.cat([self.full.center, self.parts.center]))
         self._last: tuple[torch.Tensor, torch.Tensor] | None = None
 
+    def _branches(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
+        """``(e′, e″)`` (``e″`` is NaN without regions); with regions both in one batch."""
+        if self.parts is None:
+            e = self.model.energy_at(self.full, c, r, k)
+            return e, torch.full_like(e, float("nan"))
+        e = self.model.energy_at(self.both_latent, torch.cat([c, c]), torch.cat([r, r]),
+                                 torch.cat([k, k]))
+        return e[: len(c)], e[len(c):]
+
     def both(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
-        """``(e′, e″)`` without gradients (``e″`` is NaN without regions)."""
+        """``(e′, e″)`` without gradients."""
         with torch.no_grad():
-            if self.parts is None:
-                e = self.model.energy_at(self.full, c, r, k)
-                return e, torch.full_like(e, float("nan"))
-            e = self.model.energy_at(self.both_latent, torch.cat([c, c]), torch.cat([r, r]),
-                                     torch.cat([k, k]))
-            return e[: len(c)], e[len(c):]
+            return self._branches(c, r, k)
 
     def __call__(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
-        """Steering energy ``(R, G)`` and its tangent gradient ``(R, G, 6)``."""
-        v = torch.zeros(*c.shape[:-1], 6, requires_grad=True)
-        eye = torch.eye(3)
-        cv = c + self.model.config.translation_unit * v[..., :3]
-        rv = (eye + hat(v[..., 3:])) @ r
-        n = len(c)
-        if self.guidance == "none":
-            e_full = self.model.energy_at(self.full, cv, rv, k)
-            e_part, e = torch.full_like(e_full, float("nan")), e_full
-        else:  # both branches in one batch: part-guided steers by the max, naive by e″ alone
-            both = self.model.energy_at(self.both_latent, torch.cat([cv, cv]), torch.cat([rv, rv]),
-                                        torch.cat([k, k]))
-            e_full, e_part = both[:n], both[n:]
-            e = torch.maximum(e_full, e_part) if self.guidance == "part" else e_part
-        (grad,) = torch.autograd.grad(e.sum(), v)
-        self._last = (e_full.detach(), e_part.detach())
+        """Steering energy ``(R, G)`` and its tangent gradient ``(R, G, 6)``: part-guided steers
+        by the larger branch, naive by e″ alone, unconstrained by e′."""
+        branches = {}
+
+        def steer(cv: torch.Tensor, rv: torch.Tensor) -> torch.Tensor:
+            e_full, e_part = self._branches(cv, rv, k)
+            branches["full"], branches["part"] = e_full.detach(), e_part.detach()
+            if self.guidance == "part":
+                return torch.maximum(e_full, e_part)
+            return e_part if self.guidance == "naive" else e_full
+
+        e, grad = tangent_gradient(steer, c, r, self.model.config.translation_unit)
+        self._last = (branches["full"], branches["part"])
         return e.detach(), grad
 
     def record(self, state: StepState) -> StepRecord:
