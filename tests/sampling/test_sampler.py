@@ -228,6 +228,11 @@ def test_box_mesh_file_and_collision_rejection(model, tmp_path):
     np.save(tmp_path / "bar.npy", inp.cloud)
     cloud_only = load_input(tmp_path / "bar.npy")
     assert not cloud_only.has_mesh
+    trimesh.PointCloud(inp.cloud).export(tmp_path / "bar_points.ply")
+    ply = load_input(tmp_path / "bar_points.ply")
+    assert not ply.has_mesh and np.allclose(np.sort(ply.cloud, axis=0), np.sort(inp.cloud, axis=0))
+    with pytest.raises(ValueError, match="ranking by force closure needs the object's mesh"):
+        _run(model, cloud_only, regions, "part", n=4, rank_by="force_closure")
     with pytest.raises(ValueError, match="needs the object's mesh"):
         _run(model, cloud_only, regions, "part", n=4, reject_collisions=True)
 
