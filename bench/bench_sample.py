@@ -2,7 +2,7 @@
 with and without the full per-step log, and the same workload on the paper-size architecture
 (random weights, our code) as the reference.
 
-Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT]``.
+Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT] [--no-paper]``.
 Goals on the 2-core machine: <= 15 s for 300 grasps with logging, logging overhead <= 10 %.
 """
 
@@ -42,6 +42,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(DEFAULT_MODEL))
     parser.add_argument("--n-grasps", type=int, default=300, help="grasps in all (two regions)")
+    parser.add_argument("--no-paper", action="store_true",
+                        help="skip the paper-size reference (about 6 minutes)")
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     model, _ = load_model(args.model)
@@ -56,6 +58,8 @@ def main() -> None:
               f"(small model, {Path(args.model).name})")
         print(f"  without log {bare:6.2f} s   with MCAP log {logged:6.2f} s ({size / 2**20:.1f} MB)   "
               f"overhead {100 * (logged / bare - 1):+5.1f} %   goal 15 s -> {15 / logged:.1f}x")
+        if args.no_paper:
+            return
         torch.manual_seed(0)
         paper = GraspEnergyModel.from_config(preset("paper")).eval()
         reference, _ = timed(paper, inp, regions, per_region, None)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 import cgdf
@@ -35,22 +36,62 @@ def make_parser() -> argparse.ArgumentParser:
 
 def _add_eval(sub) -> None:
     ev = sub.add_parser("eval", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-                        help="the paper's metrics (TG, FC, SE) of a sampling run")
+                        help="the paper's metrics (TG, FC, GSR, SE) of a sampling run; "
+                             "`cgdf eval table` runs the paper's whole protocol")
     ev.add_argument("run", help="run log (.mcap) or samples file (.h5) from `cgdf sample`")
-    ev.add_argument("--metrics", default="tg,fc,se", help="comma-separated: tg, fc, se")
+    ev.add_argument("--metrics", default=None,
+                    help="comma-separated: tg, fc, gsr, se (default: all the run supports)")
     ev.add_argument("--mu", type=float, default=0.4, help="friction coefficient of the FC test")
+    _lift_arguments(ev)
+    ev.add_argument("--trace", metavar="FILE.rrd",
+                    help="also save a rerun trace of one lift episode (see --trace-pair)")
+    ev.add_argument("--trace-pair", type=int, default=0, help="which sampled pair to trace")
     ev.add_argument("--json", action="store_true", help="print JSON")
     ev.set_defaults(func=_eval)
+
+
+def _lift_arguments(p) -> None:
+    from cgdf.sim.scene import LiftSettings
+
+    d = LiftSettings()
+    g = p.add_argument_group("GSR simulation (MuJoCo)")
+    g.add_argument("--sim-gripper", default=d.gripper, help="simulated gripper (franka_long, da2)")
+    g.add_argument("--sim-friction", type=float, default=d.friction,
+                   help="friction of object and fingers")
+    g.add_argument("--sim-density", type=float, default=d.density, help="object density (kg/m³)")
+    g.add_argument("--sim-force", type=float, default=d.finger_force,
+                   help="closing force per finger (N)")
+    g.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                   help="parallel simulation processes")
+
+
+def _lift_settings(args: argparse.Namespace):
+    from cgdf.sim.scene import LiftSettings
+
+    return LiftSettings(gripper=args.sim_gripper, friction=args.sim_friction,
+                        density=args.sim_density, finger_force=args.sim_force)
 
 
 def _eval(args: argparse.Namespace) -> int:
     import json
 
-    from cgdf.eval.run_eval import evaluate, format_report, load_run_grasps
+    from cgdf.eval.run_eval import default_metrics, evaluate, format_report, load_run_grasps
 
-    metrics = tuple(m.strip() for m in args.metrics.split(",") if m.strip())
-    result = evaluate(load_run_grasps(args.run), metrics, mu=args.mu)
+    run = load_run_grasps(args.run)
+    metrics = (tuple(m.strip() for m in args.metrics.split(",") if m.strip()) if args.metrics
+               else default_metrics(run))
+    lift = _lift_settings(args)
+    result = evaluate(run, metrics, mu=args.mu, lift=lift, workers=args.workers,
+                      progress=not args.json)
+    if args.trace:
+        from cgdf.eval.run_eval import trace_pair
+
+        held, _ = trace_pair(run, args.trace_pair, args.trace, lift)
+        result["trace"] = {"file": args.trace, "pair": args.trace_pair, "held": held}
     print(json.dumps(result, indent=1) if args.json else format_report(args.run, result))
+    if args.trace and not args.json:
+        print(f"  lift trace of pair {args.trace_pair} ({'held' if held else 'dropped'}): "
+              f"rerun {args.trace}")
     return 0
 
 
@@ -131,6 +172,10 @@ def _add_train(sub) -> None:
     train.add_argument("--lr", type=float, default=None, help="peak learning rate")
     train.add_argument("--batch-objects", type=int, default=None, help="objects per step")
     train.add_argument("--grasps-per-object", type=int, default=None, help="grasps per object")
+    train.add_argument("--sdf-weight", type=float, default=None,
+                       help="weight of the auxiliary SDF loss (default 1.0)")
+    train.add_argument("--negative-weight", type=float, default=None,
+                       help="weight of the hard-negative energy contrast (default 0.2; 0: off)")
     train.add_argument("--seed", type=int, default=None, help="random seed")
     train.add_argument("--rerun", metavar="FILE.rrd", help="also log the loss curves to rerun")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -156,7 +201,9 @@ def _train(args: argparse.Namespace) -> int:
 
     overrides = {k: v for k, v in {
         "steps": args.steps, "lr": args.lr, "batch_objects": args.batch_objects,
-        "grasps_per_object": args.grasps_per_object, "seed": args.seed}.items() if v is not None}
+        "grasps_per_object": args.grasps_per_object, "seed": args.seed,
+        "sdf_weight": args.sdf_weight, "negative_weight": args.negative_weight,
+    }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
     trainer = Trainer(args.data, args.out, preset(args.config, args.arch), config,
                       device=args.device, resume=args.resume, rerun=args.rerun)
@@ -320,7 +367,57 @@ def _geometry_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def table_parser() -> argparse.ArgumentParser:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = argparse.ArgumentParser(prog="cgdf eval table", formatter_class=fmt,
+                                description="the paper's protocol (Tables I and II) on held-out "
+                                            "splits: unconstrained and constrained sampling, "
+                                            "TG, FC, GSR, SE and CD per model, resumable")
+    p.add_argument("--models", nargs="+", required=True, metavar="CKPT", help="checkpoints")
+    p.add_argument("--data", required=True, help="dataset directory (from `cgdf dataset make`)")
+    p.add_argument("--split", action="append", dest="splits", metavar="SPLIT",
+                   help="split to evaluate; repeatable (default: test and test_category)")
+    p.add_argument("--out", default="eval-table", help="directory for results (resumable)")
+    p.add_argument("--n-grasps", type=int, default=100, help="grasps per region")
+    p.add_argument("--max-objects", type=int, default=None, help="first N objects per split")
+    p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
+    p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
+    p.add_argument("--mu", type=float, default=0.4, help="friction coefficient of the FC test")
+    _lift_arguments(p)
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _table(argv: list[str]) -> int:
+    from dataclasses import replace
+
+    from cgdf.diffusion.langevin import LangevinSchedule
+    from cgdf.eval.table import TableConfig, run_table
+
+    args = table_parser().parse_args(argv)
+    schedule = replace(LangevinSchedule(), **{k: v for k, v in {
+        "steps": args.steps, "fit_steps": args.fit_steps}.items() if v is not None})
+    if schedule.steps < 1 or schedule.fit_steps < 0 or args.n_grasps < 1:
+        raise ValueError("--steps and --n-grasps must be >= 1 and --fit-steps >= 0")
+    config = TableConfig(n_grasps=args.n_grasps, schedule=schedule, mu=args.mu,
+                         lift=_lift_settings(args), workers=args.workers, seed=args.seed)
+    table = run_table(args.models, args.data, args.out,
+                      splits=tuple(args.splits or ("test", "test_category")), config=config,
+                      max_objects=args.max_objects, progress=not args.no_progress)
+    print(table.markdown())
+    print(f"{args.out}/table.md, table.json, distributions.png")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:2] == ["eval", "table"]:
+        try:
+            return _table(argv[2:])
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"cgdf eval table: error: {exc}", file=sys.stderr)
+            return 2
     parser = make_parser()
     args = parser.parse_args(argv)
     if args.command is None:

@@ -65,6 +65,22 @@ build_extension() {
   "$venv/bin/python" -c "import cgdf._kin" || { log "the extension failed to build"; exit 1; }
 }
 
+ensure_browser() {
+  # Debian's chromium renders the explorer's web viewer in the headless-browser test; where it
+  # cannot be installed (no apt, not root) that one test is skipped and says why.
+  if command -v chromium >/dev/null; then return; fi
+  if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
+    log "installing chromium (apt) for the web-viewer test"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y --no-install-recommends chromium >/dev/null 2>&1 \
+      || { apt-get update -qq >/dev/null 2>&1 \
+           && apt-get install -y --no-install-recommends chromium >/dev/null 2>&1; } \
+      || log "could not install chromium: the web-viewer test will be skipped"
+  else
+    log "no chromium and no root apt-get: the web-viewer test will be skipped"
+  fi
+}
+
 setup() { ensure_toolchain; ensure_venv; build_extension; }
 
 task=${1:-help}
@@ -76,6 +92,7 @@ case "$task" in
     setup; "$venv/bin/cgdf" demo "$@" ;;
   test)
     setup
+    ensure_browser
     log "cargo tests (cgdf-kin)"
     cargo test --release -p cgdf-kin --quiet
     log "pytest"

@@ -51,7 +51,9 @@ class PairClosure:
 
     def shares(self) -> dict:
         """Pass rates over all pairs (colliding ones count as failures)."""
-        n = max(1, len(self.collides))
+        n = len(self.collides)
+        if n == 0:
+            raise ValueError("FC: no arm pairs to score")
         return {"pairs": int(len(self.collides)), "collision": float(self.collides.sum() / n),
                 "fc_da2": float(self.da2_pass.sum() / n), "fc_cone": float(self.cone_pass.sum() / n)}
 

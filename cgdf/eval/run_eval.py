@@ -1,22 +1,27 @@
-"""``cgdf eval RUN.mcap|GRASPS.h5``: the analytic metrics of one sampling run (TG, FC, SE).
+"""``cgdf eval RUN.mcap|GRASPS.h5``: the paper's metrics of one sampling run (TG, FC, GSR, SE).
 
-FC is computed over the run's sampled pairs, grasp ``i`` of region 0 with grasp ``i`` of
-region 1 (what the sampler produced, before any ranking), and separately over its ranked arm
-sets. Simulation (GSR) and reconstruction (CD) come with the evaluation issue's later slices.
+FC and GSR are computed over the run's sampled arm pairs (what the sampler produced, before any
+ranking): grasp ``i`` of region 0 with grasp ``i`` of region 1, or, for an unconstrained run,
+grasp ``i`` with grasp ``i + G/2``. FC is also reported over the ranked arm sets.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cgdf import kin
 from cgdf.eval.metrics import dual_arm_force_closure, sample_efficiency, target_grasps
 
-METRICS = ("tg", "fc", "se")
+if TYPE_CHECKING:
+    from cgdf.sim import LiftSettings
+
+METRICS = ("tg", "fc", "gsr", "se")
 
 
 @dataclass
@@ -29,7 +34,8 @@ class RunGrasps:
     regions: list[np.ndarray]
     set_grasps: np.ndarray  # (S, R)
     mesh: kin.Mesh | None
-    gripper: str = "da2"
+    gripper: str
+    """The gripper the grasps were sampled for (the model's), from the run's metadata."""
 
 
 def load_run_grasps(path: str | os.PathLike) -> RunGrasps:
@@ -53,7 +59,14 @@ def load_run_grasps(path: str | os.PathLike) -> RunGrasps:
     if log.mesh_vertices is not None:
         mesh = kin.Mesh(log.mesh_vertices, log.mesh_faces)
     return RunGrasps(log.final["poses"], log.final["kept"], log.cloud, log.regions,
-                     log.final["set_grasps"], mesh)
+                     log.final["set_grasps"], mesh, _gripper(log.metadata, path))
+
+
+def _gripper(metadata: dict, path: Path) -> str:
+    if "gripper" not in metadata:
+        raise ValueError(f"{path}: the run's metadata names no gripper (written before cgdf "
+                         "recorded it); sample it again")
+    return str(metadata["gripper"])
 
 
 def _from_h5(path: Path) -> RunGrasps:
@@ -73,12 +86,34 @@ def _from_h5(path: Path) -> RunGrasps:
         mesh = None
         if "cgdf/mesh/vertices" in f:
             mesh = kin.Mesh(f["cgdf/mesh/vertices"][()], f["cgdf/mesh/faces"][()])
+        metadata = json.loads(f["cgdf"].attrs.get("metadata", "{}"))
         return RunGrasps(f["cgdf/samples/poses"][()], f["cgdf/samples/kept"][()],
-                         f["cgdf/cloud"][()], list(regions), f["cgdf/set_grasps"][()], mesh)
+                         f["cgdf/cloud"][()], list(regions), f["cgdf/set_grasps"][()], mesh,
+                         _gripper(metadata, path))
 
 
-def evaluate(run: RunGrasps, metrics: tuple[str, ...] = METRICS, *, mu: float = 0.4) -> dict:
-    """The requested metrics as a JSON-ready dict."""
+def sampled_pairs(run: RunGrasps) -> np.ndarray:
+    """The run's arm pairs ``(N, 2, 4, 4)`` in sampling order (see the module docstring): regions
+    0 and 1 when there are two or more (a run with more regions is scored on its first two), or
+    the halves of the one grasp set (unconstrained, or a single region)."""
+    if run.poses.shape[0] >= 2:
+        return np.stack([run.poses[0], run.poses[1]], axis=1)
+    half = run.poses.shape[1] // 2
+    if half == 0:
+        raise ValueError("the run has fewer than two grasps: no arm pairs")
+    return np.stack([run.poses[0, :half], run.poses[0, half:2 * half]], axis=1)
+
+
+def default_metrics(run: RunGrasps) -> tuple[str, ...]:
+    """Every metric the run supports: TG needs regions, FC and GSR a mesh."""
+    return tuple(m for m in METRICS if not (m == "tg" and not run.regions)
+                 and not (m in ("fc", "gsr") and run.mesh is None))
+
+
+def evaluate(run: RunGrasps, metrics: tuple[str, ...] = METRICS, *, mu: float = 0.4,
+             lift: "LiftSettings | None" = None, workers: int = 1,
+             progress: bool = False) -> dict:
+    """The requested metrics as a JSON-ready dict (``lift``: the GSR simulation's settings)."""
     unknown = set(metrics) - set(METRICS)
     if unknown:
         raise ValueError(f"metrics: unknown {sorted(unknown)}; known: {list(METRICS)}")
@@ -94,18 +129,46 @@ def evaluate(run: RunGrasps, metrics: tuple[str, ...] = METRICS, *, mu: float = 
         out["tg_kept"] = float(kept.mean()) if len(kept) else 0.0
     if "fc" in metrics:
         out.update(_fc(run, mu))
+    if "gsr" in metrics:
+        out.update(_gsr(run, lift, workers, progress))
     if "se" in metrics:
         out["se"] = sample_efficiency(run.kept)
     return out
 
 
+def _gsr(run: RunGrasps, lift: "LiftSettings | None", workers: int, progress: bool) -> dict:
+    from cgdf.sim import LiftSettings, convex_parts, simulate_pairs
+
+    if run.mesh is None:
+        raise ValueError("GSR needs the object's mesh; this run was sampled on a point cloud")
+    lift = lift or LiftSettings()
+    parts = convex_parts(run.mesh.vertices, run.mesh.faces)
+    result = simulate_pairs(parts, run.mesh, sampled_pairs(run), source_gripper=run.gripper,
+                            settings=lift, workers=workers, progress=progress)
+    return {**result.shares(), "gsr_gripper": lift.gripper, "gsr_friction": lift.friction,
+            "gsr_density": lift.density}
+
+
+def trace_pair(run: RunGrasps, index: int, path: str | os.PathLike,
+               lift: "LiftSettings | None" = None) -> tuple[bool, float]:
+    """Simulates sampled pair ``index`` and saves the episode as a rerun trace at ``path``."""
+    from cgdf.sim import convex_parts
+    from cgdf.sim.trace import trace_episode
+
+    if run.mesh is None:
+        raise ValueError("a lift trace needs the object's mesh; this run has none")
+    pairs = sampled_pairs(run)
+    if not 0 <= index < len(pairs):
+        raise ValueError(f"trace pair: expected 0..{len(pairs) - 1}, got {index}")
+    parts = convex_parts(run.mesh.vertices, run.mesh.faces)
+    return trace_episode(parts, pairs[index], path, source_gripper=run.gripper, settings=lift)
+
+
 def _fc(run: RunGrasps, mu: float) -> dict:
     if run.mesh is None:
         raise ValueError("FC needs the object's mesh; this run was sampled on a point cloud")
-    if run.poses.shape[0] < 2:
-        raise ValueError("FC needs arm pairs: the run has fewer than two regions")
-    sampled = np.stack([run.poses[0], run.poses[1]], axis=1)  # grasp i of each region
-    result = dual_arm_force_closure(run.mesh, sampled, gripper=run.gripper, mu=mu).shares()
+    result = dual_arm_force_closure(run.mesh, sampled_pairs(run), gripper=run.gripper,
+                                    mu=mu).shares()
     out = {"fc_pairs": result["pairs"], "fc_collision": result["collision"],
            "fc_da2": result["fc_da2"], "fc_cone": result["fc_cone"], "fc_mu": mu}
     if len(run.set_grasps):
@@ -128,6 +191,13 @@ def format_report(path: str, r: dict) -> str:
         if "sets" in r:
             lines.append(f"      {r['sets']} ranked sets: DA² {r['sets_fc_da2']:.1%}, "
                          f"friction cone {r['sets_fc_cone']:.1%}")
+    if "gsr" in r:
+        drift = r["gsr_median_drift"]
+        lines.append(f"  GSR {r['gsr']:.1%} of {r['gsr_pairs']} pairs lifted in MuJoCo "
+                     f"({r['gsr_gripper']}, friction {r['gsr_friction']}, density "
+                     f"{r['gsr_density']} kg/m³; {r['gsr_start_collision']:.1%} started in "
+                     f"collision" + (f"; median drift {100 * drift:.1f} cm)" if drift is not None
+                                     else ")"))
     if "se" in r:
         lines.append(f"  SE  {r['se']:.1%} kept by the energy threshold")
     return "\n".join(lines)

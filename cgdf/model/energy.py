@@ -139,7 +139,7 @@ class GraspEnergyModel(nn.Module):
         """MLP outputs ``(B, M, point_features)`` at points ``(B, M, 3)`` (m), times ``(B, M)``."""
         coords = self.to_net(points, latent.center)
         if latent.features.ndim == 5:
-            lat = sample_planes(latent.features, coords)
+            lat = sample_planes(latent.features, coords, double_backward=self.training)
         else:
             lat = global_invariants(latent.features, coords)
         return self.mlp(lat, coords, k)

@@ -40,14 +40,19 @@ def gather_from_planes(planes: torch.Tensor, cells: torch.Tensor) -> torch.Tenso
     return torch.gather(planes, 3, index).sum(dim=1)
 
 
-def sample_planes(planes: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+def sample_planes(planes: torch.Tensor, coords: torch.Tensor, *,
+                  double_backward: bool = True) -> torch.Tensor:
     """Bilinear features of query points: ``planes (B, 3, C, R, R)``, ``coords (B, M, 3)`` →
     ``(B, M, C)``, summed over the three planes.
 
-    Written with gathers and explicit weights (corners at cell centres, like
-    ``align_corners=False``; coordinates clamped to the box) because ``F.grid_sample`` has no
-    double backward, which the score loss needs.
+    Corners sit at cell centres (``align_corners=False``) and coordinates are clamped to the box.
+    With ``double_backward`` (training: the score loss differentiates the score) this is written
+    with gathers and explicit weights, because ``F.grid_sample`` has no double backward; without
+    it (sampling needs first derivatives only) the same values come from ``F.grid_sample``,
+    which is several times faster.
     """
+    if not double_backward:
+        return _grid_sample_planes(planes, coords)
     b, _, c, r, _ = planes.shape
     flat = planes.reshape(b, 3, c, r * r)
     out = 0
@@ -64,6 +69,17 @@ def sample_planes(planes: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
             index = ((x0 + dx) * r + (y0 + dy)).unsqueeze(1).expand(b, c, -1)
             corners = corners + torch.gather(flat[:, p], 2, index) * w.unsqueeze(1)
         out = out + corners
+    return out.transpose(1, 2)
+
+
+def _grid_sample_planes(planes: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+    b, _, c, r, _ = planes.shape
+    out = 0
+    for p, (i, j) in enumerate(PLANES):
+        # Plane cell [x, y] is row x, column y; grid_sample reads (column, row) pairs.
+        grid = torch.stack([coords[..., j], coords[..., i]], dim=-1).unsqueeze(1)  # (B, 1, M, 2)
+        out = out + F.grid_sample(planes[:, p], grid, mode="bilinear", padding_mode="border",
+                                  align_corners=False)[:, :, 0]
     return out.transpose(1, 2)
 
 

@@ -96,6 +96,7 @@ def execute(args, inp: SampleInput, out: Path, rrd: str | None, spawn: bool) -> 
     if reject and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
     metadata = {"input": inp.name, "model": str(args.model), "model_hash": model_hash(args.model),
+                "gripper": model.config.gripper,
                 "arch": model.config.arch, "seed": args.seed, "guidance": guidance,
                 "regions": specs, "cgdf_version": cgdf.__version__,
                 "reject_collisions": reject, "has_mesh": inp.has_mesh}

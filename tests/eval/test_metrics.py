@@ -66,7 +66,8 @@ def test_colliding_missing_and_frictionless_pairs_fail(bar):
 def test_bad_inputs(bar):
     with pytest.raises(ValueError, match=r"pairs: expected shape \(N, 2, 4, 4\)"):
         dual_arm_force_closure(bar, np.eye(4)[None])
-    assert dual_arm_force_closure(bar, np.zeros((0, 2, 4, 4))).shares()["pairs"] == 0
+    with pytest.raises(ValueError, match="no arm pairs"):
+        dual_arm_force_closure(bar, np.zeros((0, 2, 4, 4))).shares()
     assert sample_efficiency([True, False, False, True]) == 0.5
     with pytest.raises(ValueError, match="no grasps"):
         sample_efficiency([])
@@ -85,11 +86,12 @@ def test_eval_command_on_a_run_and_its_samples_file(fitted_chair, chair_only, tm
     capsys.readouterr()
     reports = []
     for path in (out, out.with_suffix(".h5")):
-        assert main(["eval", str(path), "--json"]) == 0
+        assert main(["eval", str(path), "--json", "--workers", "1"]) == 0
         reports.append(json.loads(capsys.readouterr().out))
     assert reports[0] == reports[1]
     r = reports[0]
     assert r["grasps"] == 20 and r["fc_pairs"] == 10 and r["se"] == 1.0
+    assert r["gsr_pairs"] == 10 and 0.0 <= r["gsr"] <= 1.0 and r["gsr_gripper"] == "franka_long"
     from cgdf.eval.run_eval import load_run_grasps
 
     run = load_run_grasps(out)
@@ -97,8 +99,8 @@ def test_eval_command_on_a_run_and_its_samples_file(fitted_chair, chair_only, tm
     assert (r["fc_da2"], r["fc_cone"], r["fc_collision"]) == (
         direct["fc_da2"], direct["fc_cone"], direct["collision"])
     assert len(r["tg_per_region"]) == 2
-    assert main(["eval", str(out), "--metrics", "tg,gsr"]) == 2
-    assert "unknown ['gsr']" in capsys.readouterr().err
+    assert main(["eval", str(out), "--metrics", "tg,cd"]) == 2
+    assert "unknown ['cd']" in capsys.readouterr().err
     assert main(["eval", str(tmp_path / "none.mcap")]) == 2
     assert "no such run" in capsys.readouterr().err
 
@@ -114,4 +116,27 @@ def test_eval_errors_for_cloud_runs_and_single_regions(fitted_chair, tmp_path, c
     capsys.readouterr()
     assert main(["eval", str(out), "--metrics", "fc"]) == 2
     assert "FC needs the object's mesh" in capsys.readouterr().err
+    assert main(["eval", str(out), "--metrics", "gsr"]) == 2
+    assert "GSR needs the object's mesh" in capsys.readouterr().err
     assert main(["eval", str(out), "--metrics", "tg,se"]) == 0
+
+
+def test_sampled_pairs_of_constrained_and_unconstrained_runs(bar):
+    from cgdf.eval.run_eval import RunGrasps, evaluate, sampled_pairs
+
+    poses = np.stack([np.stack([grasp_at((x, 0, 0)) for x in (-0.3, -0.2, -0.1)]),
+                      np.stack([grasp_at((x, 0, 0)) for x in (0.1, 0.2, 0.3)])])
+    kept = np.ones((2, 3), bool)
+    constrained = RunGrasps(poses, kept, np.zeros((10, 3)), [np.arange(5), np.arange(5, 10)],
+                            np.zeros((0, 2), int), bar, "da2")
+    assert np.array_equal(sampled_pairs(constrained)[1], np.stack([poses[0, 1], poses[1, 1]]))
+    flat = poses.reshape(1, 6, 4, 4)
+    unconstrained = RunGrasps(flat, kept.reshape(1, 6), np.zeros((10, 3)), [],
+                              np.zeros((0, 2), int), bar, "da2")
+    pairs = sampled_pairs(unconstrained)
+    assert pairs.shape == (3, 2, 4, 4) and np.array_equal(pairs[0, 1], flat[0, 3])
+    assert evaluate(unconstrained, ("fc",))["fc_cone"] == 1.0  # each pair spans the bar's centre
+    lonely = RunGrasps(flat[:, :1], kept[:1, :1], np.zeros((10, 3)), [], np.zeros((0, 2), int),
+                       bar, "da2")
+    with pytest.raises(ValueError, match="fewer than two grasps"):
+        sampled_pairs(lonely)

@@ -62,6 +62,21 @@ def test_plane_sampler_supports_double_backward():
     assert torch.autograd.gradgradcheck(sample_planes, (planes, coords))
 
 
+def test_the_fast_sampler_matches_the_double_backward_one():
+    g = torch.Generator().manual_seed(1)
+    planes = torch.randn(2, 3, 4, 6, 6, dtype=torch.float64, generator=g)
+    coords = (torch.rand(2, 50, 3, dtype=torch.float64, generator=g) * 2.4 - 1.2)  # some outside
+    values, grads = [], []
+    for double in (True, False):
+        x = coords.clone().requires_grad_()
+        v = sample_planes(planes, x, double_backward=double)
+        (grad,) = torch.autograd.grad((v * v).sum(), x)
+        values.append(v)
+        grads.append(grad)
+    assert torch.allclose(values[0], values[1], atol=1e-12)
+    assert torch.allclose(grads[0], grads[1], atol=1e-10)
+
+
 def test_plane_sampler_interpolates_cell_centres():
     r = 4
     planes = torch.zeros(1, 3, 1, r, r)

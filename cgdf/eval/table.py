@@ -1,0 +1,260 @@
+"""``cgdf eval table``: the paper's protocol (Tables I and II) on a dataset's held-out splits.
+
+For every model and held-out object: a 1000-point cloud of the mesh and two random target regions
+(farthest-point seeds, 100 nearest points each, as the paper's experiments); unconstrained
+sampling (FC, GSR over pairs ``i, i + G/2``); part-guided sampling (TG, FC, GSR, SE); naive
+sampling on the region cloud alone (SE, the "w/o PD" ablation); and the SDF reconstruction's CD.
+Per-object results are written as JSON as they finish, so an interrupted table resumes where it
+stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
+``distributions.png``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cgdf.data.grasp_file import read_grasp_file
+from cgdf.data.labelling import sample_surface
+from cgdf.data.torch_dataset import split_names
+from cgdf.diffusion.langevin import LangevinSchedule
+from cgdf.eval.metrics import sample_efficiency
+from cgdf.eval.reconstruction import NoSurfaceError, reconstruction_cd
+from cgdf.eval.run_eval import RunGrasps, evaluate
+from cgdf.sampling.regions import random_regions
+from cgdf.sampling.sampler import SamplerConfig, sample
+from cgdf.sim.scene import LiftSettings
+
+# The paper's Tables I and II (%, CD ×10⁴), printed beside ours for reference.
+PAPER = {
+    ("unconstrained", "fc"): {"cgdf": 43.51, "se3diff": 14.22},
+    ("unconstrained", "gsr"): {"cgdf": 60.3, "se3diff": 46.2},
+    ("constrained", "fc"): {"cgdf": 44.8},
+    ("constrained", "gsr"): {"cgdf": 60.88},
+    ("constrained", "tg"): {"cgdf": 91.86},
+    ("constrained", "se"): {"cgdf": 93.6},
+    ("naive", "se"): {"cgdf": 37.4},
+    ("reconstruction", "cd"): {"cgdf": 14.04, "se3diff": 60.21},
+}
+ROWS = [  # (setting, metric, what it is)
+    ("unconstrained", "fc", "FC % (friction cone, μ 0.4; colliding pairs fail)"),
+    ("unconstrained", "fc_da2", "FC % (DA² estimator)"),
+    ("unconstrained", "gsr", "GSR % (MuJoCo lift)"),
+    ("constrained", "fc", "FC % (friction cone, μ 0.4; colliding pairs fail)"),
+    ("constrained", "fc_da2", "FC % (DA² estimator)"),
+    ("constrained", "gsr", "GSR % (MuJoCo lift)"),
+    ("constrained", "tg", "TG % (centre within 6 cm of the region)"),
+    ("constrained", "se", "SE % part-guided (kept by δ)"),
+    ("naive", "se", "SE % naive, w/o PD (kept by δ)"),
+    ("reconstruction", "cd", "CD ×10⁴ (m², mean squared; lower is better)¹"),
+]
+
+
+@dataclass(frozen=True)
+class TableConfig:
+    n_grasps: int = 100
+    """Grasps per region (unconstrained runs sample twice as many, for as many pairs)."""
+    regions: int = 2
+    region_size: int = 100
+    cloud_points: int = 1000
+    schedule: LangevinSchedule = LangevinSchedule()
+    mu: float = 0.4
+    lift: LiftSettings = field(default_factory=LiftSettings)
+    workers: int = 1
+    seed: int = 0
+
+
+def object_metrics(model, threshold: float, path: str | os.PathLike, config: TableConfig,
+                   seed: int) -> dict:
+    """One object's numbers for one model (the protocol in the module docstring)."""
+    f = read_grasp_file(path)
+    if f.mesh is None:
+        raise ValueError(f"{path}: no mesh to evaluate against")
+    v, faces = f.mesh.vertices, f.mesh.faces
+    mesh = f.mesh.to_kin()
+    rng = np.random.default_rng(seed)
+    cloud, _ = sample_surface(v, faces, config.cloud_points, rng)
+    regions = random_regions(cloud, config.regions, config.region_size, rng)
+    gripper = model.config.gripper
+
+    def run(guidance: str, n: int):
+        cfg = SamplerConfig(n_grasps=n, guidance=guidance, schedule=config.schedule, seed=seed)
+        result = sample(model, cloud, None if guidance == "none" else regions, cfg,
+                        threshold=threshold)
+        run_regions = [] if guidance == "none" else regions
+        return RunGrasps(result.poses, result.kept, cloud, run_regions,
+                         np.zeros((0, config.regions), int), mesh, gripper)
+
+    kw = dict(mu=config.mu, lift=config.lift, workers=config.workers)
+    out = {"object": f.mesh.name,
+           "unconstrained": evaluate(run("none", 2 * config.n_grasps), ("fc", "gsr", "se"), **kw),
+           "constrained": evaluate(run("part", config.n_grasps), ("tg", "fc", "gsr", "se"), **kw),
+           "naive": {"se": sample_efficiency(run("naive", config.n_grasps).kept)}}
+    try:
+        out["reconstruction"] = {"cd": reconstruction_cd(model, v, faces, seed=seed)}
+    except NoSurfaceError:  # the SDF never crosses zero: no surface to compare
+        out["reconstruction"] = {"cd": None}
+    return out
+
+
+def _value(result: dict, setting: str, metric: str) -> float | None:
+    r = result.get(setting, {})
+    if metric == "fc":
+        return r.get("fc_cone")
+    return r.get(metric)
+
+
+def aggregate(per_object: list[dict]) -> dict:
+    """Means over objects per (setting, metric); CD also counts objects without a surface."""
+    out: dict = {"objects": len(per_object)}
+    for setting, metric, _ in ROWS:
+        values = [_value(r, setting, metric) for r in per_object]
+        present = [v for v in values if v is not None]
+        out[f"{setting}/{metric}"] = float(np.mean(present)) if present else None
+    out["reconstruction/no_surface"] = sum(_value(r, "reconstruction", "cd") is None
+                                           for r in per_object)
+    return out
+
+
+@dataclass
+class Table:
+    """Aggregates per (model label, split) and the per-object results behind them."""
+
+    models: dict[str, str]  # label -> arch
+    splits: list[str]
+    per_object: dict[tuple[str, str], list[dict]]
+
+    def means(self) -> dict[tuple[str, str], dict]:
+        return {key: aggregate(v) for key, v in self.per_object.items()}
+
+    def markdown(self) -> str:
+        means = self.means()
+        lines = []
+        for split in self.splits:
+            labels = list(self.models)
+            n = means[(labels[0], split)]["objects"] if labels else 0
+            lines += [f"### {split} ({n} objects)", "",
+                      "| metric | setting | " + " | ".join(labels)
+                      + " | paper CGDF | paper SE3Diff |",
+                      "|---|---|" + "---|" * (len(labels) + 2)]
+            for setting, metric, what in ROWS:
+                cells = []
+                for label in labels:
+                    v = means[(label, split)][f"{setting}/{metric}"]
+                    scale = 1.0 if metric == "cd" else 100.0
+                    cells.append("–" if v is None else f"{scale * v:.1f}")
+                    missing = means[(label, split)]["reconstruction/no_surface"]
+                    if metric == "cd" and missing:
+                        cells[-1] += f" ({missing} without a surface)"
+                paper = PAPER.get((setting, metric), {})
+                refs = [str(paper.get(a, "–")) for a in ("cgdf", "se3diff")]
+                lines.append(f"| {what} | {setting} | " + " | ".join(cells + refs) + " |")
+            lines.append("")
+        lines.append("¹ Ours averages squared nearest-neighbour distances over the points; the "
+                     "paper's PDAL chamfer sums them, so the two CD columns are not on one scale.")
+        return "\n".join(lines)
+
+    def to_json(self) -> dict:
+        return {"models": self.models, "splits": self.splits,
+                "means": {f"{m}/{s}": v for (m, s), v in self.means().items()},
+                "objects": {f"{m}/{s}": v for (m, s), v in self.per_object.items()},
+                "paper": {f"{s}/{m}": v for (s, m), v in PAPER.items()}}
+
+
+def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str | os.PathLike,
+              *, splits: tuple[str, ...] = ("test", "test_category"),
+              config: TableConfig = TableConfig(),
+              max_objects: int | None = None, progress: bool = True) -> Table:
+    """Runs (or resumes) the protocol and writes ``table.md``, ``table.json`` and
+    ``distributions.png`` under ``out``."""
+    from tqdm import tqdm
+
+    from cgdf.checkpoint import load_model, model_hash
+
+    if max_objects is not None and max_objects < 1:
+        raise ValueError(f"max_objects: expected at least 1, got {max_objects}")
+    out = Path(out)
+    loaded = {}
+    for path in models:
+        model, meta = load_model(path)
+        label = Path(path).stem
+        if label in loaded:
+            raise ValueError(f"models: two checkpoints are both named {label!r}")
+        threshold = meta.get("energy_threshold")
+        if threshold is None:
+            raise ValueError(f"{path}: the checkpoint has no energy threshold δ")
+        loaded[label] = (model, float(threshold), model_hash(path))
+    names = {s: split_names(data, s)[:max_objects] for s in splits}
+    for s, n in names.items():
+        if not n:
+            raise ValueError(f"{data}: split {s!r} has no objects")
+    tasks = [(label, s, i, name)
+             for label in loaded for s in splits for i, name in enumerate(names[s])]
+    per_object: dict[tuple[str, str], list[dict]] = {
+        (label, s): [] for label in loaded for s in splits}
+    # Results do not depend on the number of worker processes; the settings, the model (its
+    # bytes and δ) and the object's file all invalidate them.
+    settings = {k: v for k, v in asdict(config).items() if k != "workers"}
+    for label, split, i, name in tqdm(tasks, desc="eval table", unit="object",
+                                      disable=not progress):
+        cache = out / "objects" / label / split / f"{name}.json"
+        model, threshold, digest = loaded[label]
+        source = Path(data) / "grasps" / f"{name}.h5"
+        stat = source.stat()
+        identity = [str(source.resolve()), stat.st_size, stat.st_mtime_ns]
+        settings_key = json.dumps({**settings, "model": digest, "threshold": threshold,
+                                   "object": identity}, sort_keys=True, default=str)
+        result = _cached(cache, settings_key)
+        if result is None:
+            result = object_metrics(model, threshold, source, config, seed=config.seed + i)
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(".tmp")
+            tmp.write_text(json.dumps({"settings": settings_key, "result": result}))
+            os.replace(tmp, cache)
+        per_object[(label, split)].append(result)
+    table = Table({label: m.config.arch for label, (m, _, _) in loaded.items()}, list(splits),
+                  per_object)
+    (out / "table.md").write_text(table.markdown())
+    (out / "table.json").write_text(json.dumps(table.to_json(), indent=1))
+    plot_distributions(table, out / "distributions.png")
+    return table
+
+
+def _cached(path: Path, settings_key: str) -> dict | None:
+    """A finished object's result, if it was computed with the same settings."""
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None  # unreadable: recomputed and overwritten
+    if not isinstance(doc, dict) or doc.get("settings") != settings_key:
+        return None
+    return doc.get("result")
+
+
+def plot_distributions(table: Table, path: Path) -> None:
+    """Box plots over objects of each row's metric, per model and split."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 5, figsize=(20, 7), squeeze=False)
+    for ax, (setting, metric, what) in zip(axes.ravel(), ROWS):
+        data, labels = [], []
+        for (label, split), results in table.per_object.items():
+            scale = 1.0 if metric == "cd" else 100.0  # percentages, as in table.md
+            values = [_value(r, setting, metric) for r in results]
+            data.append([scale * v for v in values if v is not None] or [np.nan])
+            labels.append(f"{label}\n{split}")
+        ax.boxplot(data)
+        ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
+        ax.set_title(f"{setting}: {what}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

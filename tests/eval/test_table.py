@@ -1,0 +1,55 @@
+"""`cgdf eval table`: the protocol on a tiny model, resuming by object, and the aggregation."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from cgdf.diffusion.langevin import LangevinSchedule
+from cgdf.eval.table import TableConfig, aggregate, run_table
+
+QUICK = TableConfig(n_grasps=4, schedule=LangevinSchedule(steps=2, fit_steps=1), workers=1)
+
+
+def test_the_table_runs_and_resumes_by_object(fitted_chair, chair_only, tmp_path):
+    out = tmp_path / "table"
+    table = run_table([fitted_chair], chair_only, out, splits=("test",), config=QUICK,
+                      progress=False)
+    (result,) = table.per_object[("model", "test")]
+    assert result["object"] == "chair_000000"
+    assert result["constrained"]["fc_pairs"] == 4 and result["unconstrained"]["gsr_pairs"] == 4
+    assert result["constrained"]["regions"] == 2
+    cache = out / "objects" / "model" / "test" / "chair_000000.json"
+    doc = json.loads(cache.read_text())
+    doc["result"]["constrained"]["tg"] = 0.123  # a value the sampler cannot produce with 8 grasps
+    cache.write_text(json.dumps(doc))
+    again = run_table([fitted_chair], chair_only, out, splits=("test",), config=QUICK,
+                      progress=False)
+    assert again.means()[("model", "test")]["constrained/tg"] == 0.123  # resumed, not rerun
+    md = (out / "table.md").read_text()
+    assert "| 12.3 |" in md and "91.86" in md  # ours beside the paper's TG
+    other = run_table([fitted_chair], chair_only, out, splits=("test",),
+                      config=replace(QUICK, seed=1), progress=False)
+    assert other.means()[("model", "test")]["constrained/tg"] != 0.123  # new settings: rerun
+    assert json.loads((out / "table.json").read_text())["models"] == {"model": "cgdf"}
+
+
+def test_aggregate_averages_objects_and_counts_missing_surfaces():
+    a = {"constrained": {"fc_cone": 0.2, "gsr": 0.5}, "reconstruction": {"cd": 10.0}}
+    b = {"constrained": {"fc_cone": 0.4, "gsr": 1.0}, "reconstruction": {"cd": None}}
+    m = aggregate([a, b])
+    assert m["constrained/fc"] == pytest.approx(0.3) and m["constrained/gsr"] == 0.75
+    assert m["reconstruction/cd"] == 10.0 and m["reconstruction/no_surface"] == 1
+    assert m["naive/se"] is None
+
+
+def test_bad_table_inputs(fitted_chair, chair_only, tmp_path):
+    with pytest.raises(ValueError, match="both named 'model'"):
+        run_table([fitted_chair, fitted_chair], chair_only, tmp_path, config=QUICK, progress=False)
+    with pytest.raises(ValueError, match="max_objects: expected at least 1"):
+        run_table([fitted_chair], chair_only, tmp_path, config=QUICK, max_objects=0,
+                  progress=False)
+    with pytest.raises(ValueError, match="split 'test_category' has no objects"):
+        run_table([fitted_chair], chair_only, tmp_path, config=QUICK, progress=False)
