@@ -194,6 +194,7 @@ def format_report(path: str, r: dict) -> str:
     if "gsr" in r:
         drift = r["gsr_median_drift"]
         lines.append(f"  GSR {r['gsr']:.1%} of {r['gsr_pairs']} pairs lifted in MuJoCo "
+                     f"({r['gsr_collision_free']:.1%} from a collision-free start) "
                      f"({r['gsr_gripper']}, friction {r['gsr_friction']}, density "
                      f"{r['gsr_density']} kg/m³; {r['gsr_start_collision']:.1%} started in "
                      f"collision" + (f"; median drift {100 * drift:.1f} cm)" if drift is not None

@@ -44,9 +44,11 @@ ROWS = [  # (setting, metric, what it is)
     ("unconstrained", "fc", "FC % (friction cone, μ 0.4; colliding pairs fail)"),
     ("unconstrained", "fc_da2", "FC % (DA² estimator)"),
     ("unconstrained", "gsr", "GSR % (MuJoCo lift)"),
+    ("unconstrained", "gsr_collision_free", "GSR % held from a collision-free start"),
     ("constrained", "fc", "FC % (friction cone, μ 0.4; colliding pairs fail)"),
     ("constrained", "fc_da2", "FC % (DA² estimator)"),
     ("constrained", "gsr", "GSR % (MuJoCo lift)"),
+    ("constrained", "gsr_collision_free", "GSR % held from a collision-free start"),
     ("constrained", "tg", "TG % (centre within 6 cm of the region)"),
     ("constrained", "se", "SE % part-guided (kept by δ)"),
     ("naive", "se", "SE % naive, w/o PD (kept by δ)"),
@@ -244,7 +246,9 @@ def plot_distributions(table: Table, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 5, figsize=(20, 7), squeeze=False)
+    cols = 4
+    rows = -(-len(ROWS) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.5 * cols, 3.2 * rows), squeeze=False)
     for ax, (setting, metric, what) in zip(axes.ravel(), ROWS):
         data, labels = [], []
         for (label, split), results in table.per_object.items():
@@ -255,6 +259,8 @@ def plot_distributions(table: Table, path: Path) -> None:
         ax.boxplot(data)
         ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
         ax.set_title(f"{setting}: {what}", fontsize=8)
+    for ax in axes.ravel()[len(ROWS):]:
+        ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -47,6 +47,8 @@ class LiftResult:
             raise ValueError("GSR: no pairs were simulated")
         held_drift = self.drift[self.held]
         return {"gsr_pairs": n, "gsr": float(self.held.mean()),
+                # Stricter: held, and neither hand started inside or through the object.
+                "gsr_collision_free": float((self.held & ~self.start_collision).mean()),
                 "gsr_start_collision": float(self.start_collision.mean()),
                 "gsr_diverged": int(self.diverged.sum()),
                 "gsr_median_drift": float(np.median(held_drift)) if len(held_drift) else None}

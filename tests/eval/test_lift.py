@@ -56,6 +56,7 @@ def test_a_pair_on_one_side_or_with_low_friction_drops_it(bar):
     assert not slippery.held.any()
     shares = result.shares()
     assert shares["gsr"] == 0.5 and shares["gsr_pairs"] == 2
+    assert shares["gsr_collision_free"] == 0.5  # the held pair started clear of the bar
 
 
 def test_a_diverging_episode_fails_instead_of_restarting(bar):
