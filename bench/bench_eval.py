@@ -76,9 +76,10 @@ def main() -> None:
     mesh, tm = obj.to_kin(), obj.to_trimesh()
     print(f"object: {obj.name}, {len(obj.faces)} faces; {n_fc} pairs")
 
-    ours = best_of(lambda: dual_arm_force_closure(mesh, pairs))
-    ref = best_of(lambda: reference_fc(tm, pairs, 0.4), 1)
-    agree = (dual_arm_force_closure(mesh, pairs).cone_pass == reference_fc(tm, pairs, 0.4)).mean()
+    verdicts = {}
+    ours = best_of(lambda: verdicts.update(ours=dual_arm_force_closure(mesh, pairs).cone_pass))
+    ref = best_of(lambda: verdicts.update(ref=reference_fc(tm, pairs, 0.4)), 1)
+    agree = (verdicts["ours"] == verdicts["ref"]).mean()
     print(f"FC, {n_fc} pairs             ours {ours:6.3f} s   FCL + embree {ref:6.3f} s   "
           f"ratio {ref / ours:5.1f}x   goal 1 s -> {1 / ours:.1f}x   verdicts agree {agree:.1%}")
 

@@ -390,16 +390,13 @@ def table_parser() -> argparse.ArgumentParser:
 
 
 def _table(argv: list[str]) -> int:
-    from dataclasses import replace
-
-    from cgdf.diffusion.langevin import LangevinSchedule
     from cgdf.eval.table import TableConfig, run_table
+    from cgdf.sampling.cli_run import schedule_from_args
 
     args = table_parser().parse_args(argv)
-    schedule = replace(LangevinSchedule(), **{k: v for k, v in {
-        "steps": args.steps, "fit_steps": args.fit_steps}.items() if v is not None})
-    if schedule.steps < 1 or schedule.fit_steps < 0 or args.n_grasps < 1:
-        raise ValueError("--steps and --n-grasps must be >= 1 and --fit-steps >= 0")
+    schedule = schedule_from_args(args)
+    if args.n_grasps < 1:
+        raise ValueError("--n-grasps must be >= 1")
     config = TableConfig(n_grasps=args.n_grasps, schedule=schedule, mu=args.mu,
                          lift=_lift_settings(args), workers=args.workers, seed=args.seed)
     table = run_table(args.models, args.data, args.out,

@@ -54,7 +54,7 @@ class PairClosure:
         n = len(self.collides)
         if n == 0:
             raise ValueError("FC: no arm pairs to score")
-        return {"pairs": int(len(self.collides)), "collision": float(self.collides.sum() / n),
+        return {"pairs": n, "collision": float(self.collides.sum() / n),
                 "fc_da2": float(self.da2_pass.sum() / n), "fc_cone": float(self.cone_pass.sum() / n)}
 
 

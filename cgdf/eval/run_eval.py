@@ -136,13 +136,20 @@ def evaluate(run: RunGrasps, metrics: tuple[str, ...] = METRICS, *, mu: float = 
     return out
 
 
-def _gsr(run: RunGrasps, lift: "LiftSettings | None", workers: int, progress: bool) -> dict:
-    from cgdf.sim import LiftSettings, convex_parts, simulate_pairs
+def _sim_parts(run: RunGrasps, what: str) -> list[np.ndarray]:
+    """The convex parts of the run's mesh (cached), for the simulator."""
+    from cgdf.sim import convex_parts
 
     if run.mesh is None:
-        raise ValueError("GSR needs the object's mesh; this run was sampled on a point cloud")
+        raise ValueError(f"{what} needs the object's mesh; this run was sampled on a point cloud")
+    return convex_parts(run.mesh.vertices, run.mesh.faces)
+
+
+def _gsr(run: RunGrasps, lift: "LiftSettings | None", workers: int, progress: bool) -> dict:
+    from cgdf.sim import LiftSettings, simulate_pairs
+
+    parts = _sim_parts(run, "GSR")
     lift = lift or LiftSettings()
-    parts = convex_parts(run.mesh.vertices, run.mesh.faces)
     result = simulate_pairs(parts, run.mesh, sampled_pairs(run), source_gripper=run.gripper,
                             settings=lift, workers=workers, progress=progress)
     return {**result.shares(), "gsr_gripper": lift.gripper, "gsr_friction": lift.friction,
@@ -152,15 +159,12 @@ def _gsr(run: RunGrasps, lift: "LiftSettings | None", workers: int, progress: bo
 def trace_pair(run: RunGrasps, index: int, path: str | os.PathLike,
                lift: "LiftSettings | None" = None) -> tuple[bool, float]:
     """Simulates sampled pair ``index`` and saves the episode as a rerun trace at ``path``."""
-    from cgdf.sim import convex_parts
     from cgdf.sim.trace import trace_episode
 
-    if run.mesh is None:
-        raise ValueError("a lift trace needs the object's mesh; this run has none")
+    parts = _sim_parts(run, "a lift trace")
     pairs = sampled_pairs(run)
     if not 0 <= index < len(pairs):
         raise ValueError(f"trace pair: expected 0..{len(pairs) - 1}, got {index}")
-    parts = convex_parts(run.mesh.vertices, run.mesh.faces)
     return trace_episode(parts, pairs[index], path, source_gripper=run.gripper, settings=lift)
 
 

@@ -17,7 +17,8 @@ from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, 
 from cgdf.sampling.sampler import SamplerConfig
 
 
-def _schedule(args: argparse.Namespace) -> LangevinSchedule:
+def schedule_from_args(args: argparse.Namespace) -> LangevinSchedule:
+    """The default schedule with ``--steps`` / ``--fit-steps`` applied and checked."""
     s = LangevinSchedule()
     if args.steps is not None:
         s = replace(s, steps=args.steps)
@@ -89,7 +90,7 @@ def execute(args, inp: SampleInput, out: Path, rrd: str | None, spawn: bool) -> 
         raise ValueError(f"{args.model}: no calibrated energy threshold; pass --threshold")
     regions, names, specs = _regions(args, inp)
     guidance = "none" if not regions else args.guidance
-    schedule = _schedule(args)
+    schedule = schedule_from_args(args)
     config = SamplerConfig(n_grasps=args.n_grasps, guidance=guidance, schedule=schedule,
                            seed=args.seed)
     reject = args.reject_collisions

@@ -169,9 +169,10 @@ def check_pairs(pairs: np.ndarray) -> np.ndarray:
     if not np.all(np.isfinite(pairs)):
         raise ValueError("pairs: non-finite values")
     rot = pairs[..., :3, :3]
-    err = np.abs(rot @ np.swapaxes(rot, -1, -2) - np.eye(3)).max(axis=(-1, -2))
+    # The kinematics core's rule (see kin.ORTHONORMAL_TOLERANCE): Frobenius norm of RᵀR − I.
+    err = np.linalg.norm(np.swapaxes(rot, -1, -2) @ rot - np.eye(3), axis=(-1, -2))
     bottom = np.abs(pairs[..., 3, :] - [0, 0, 0, 1]).max(axis=-1)
-    bad = (err > 1e-4) | (bottom > 1e-9) | (np.linalg.det(rot) < 0)
+    bad = (err > kin.ORTHONORMAL_TOLERANCE) | (bottom > 1e-9) | (np.linalg.det(rot) < 0)
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"pairs: pose {index} is not a rigid transform")

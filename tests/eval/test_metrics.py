@@ -103,9 +103,23 @@ def test_eval_command_on_a_run_and_its_samples_file(fitted_chair, chair_only, tm
     assert "unknown ['cd']" in capsys.readouterr().err
     assert main(["eval", str(tmp_path / "none.mcap")]) == 2
     assert "no such run" in capsys.readouterr().err
+    import shutil
+
+    import h5py
+
+    old = tmp_path / "old.h5"
+    shutil.copy(out.with_suffix(".h5"), old)
+    with h5py.File(old, "r+") as f:  # a samples file from before runs recorded their gripper
+        meta = json.loads(f["cgdf"].attrs["metadata"])
+        del meta["gripper"]
+        f["cgdf"].attrs["metadata"] = json.dumps(meta)
+    assert main(["eval", str(old)]) == 2
+    assert "names no gripper" in capsys.readouterr().err
 
 
 def test_eval_errors_for_cloud_runs_and_single_regions(fitted_chair, tmp_path, capsys):
+    import json
+
     from cgdf.cli import main
 
     np.save(tmp_path / "cloud.npy", np.random.default_rng(0).uniform(-0.2, 0.2, (500, 3)))
@@ -119,6 +133,10 @@ def test_eval_errors_for_cloud_runs_and_single_regions(fitted_chair, tmp_path, c
     assert main(["eval", str(out), "--metrics", "gsr"]) == 2
     assert "GSR needs the object's mesh" in capsys.readouterr().err
     assert main(["eval", str(out), "--metrics", "tg,se"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(out), "--json"]) == 0  # by default, what a cloud run supports
+    report = json.loads(capsys.readouterr().out)
+    assert "tg" in report and "se" in report and "fc_pairs" not in report and "gsr" not in report
 
 
 def test_sampled_pairs_of_constrained_and_unconstrained_runs(bar):
@@ -140,3 +158,7 @@ def test_sampled_pairs_of_constrained_and_unconstrained_runs(bar):
                        bar, "da2")
     with pytest.raises(ValueError, match="fewer than two grasps"):
         sampled_pairs(lonely)
+    from cgdf.eval.run_eval import trace_pair
+
+    with pytest.raises(ValueError, match=r"trace pair: expected 0..2, got 3"):
+        trace_pair(unconstrained, 3, "unused.rrd")

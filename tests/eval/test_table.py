@@ -45,7 +45,15 @@ def test_aggregate_averages_objects_and_counts_missing_surfaces():
     assert m["naive/se"] is None
 
 
-def test_bad_table_inputs(fitted_chair, chair_only, tmp_path):
+def test_bad_table_inputs(fitted_chair, chair_only, tmp_path, capsys):
+    from cgdf.cli import main
+
+    base = ["eval", "table", "--models", str(fitted_chair), "--data", str(chair_only),
+            "--out", str(tmp_path / "t"), "--no-progress"]
+    assert main(base + ["--steps", "0"]) == 2
+    assert "--steps must be >= 1" in capsys.readouterr().err
+    assert main(base + ["--n-grasps", "0"]) == 2
+    assert "--n-grasps must be >= 1" in capsys.readouterr().err
     with pytest.raises(ValueError, match="both named 'model'"):
         run_table([fitted_chair, fitted_chair], chair_only, tmp_path, config=QUICK, progress=False)
     with pytest.raises(ValueError, match="max_objects: expected at least 1"):
