@@ -42,6 +42,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(DEFAULT_MODEL))
     parser.add_argument("--n-grasps", type=int, default=300, help="grasps in all (two regions)")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved runs per variant")
     parser.add_argument("--no-paper", action="store_true",
                         help="skip the paper-size reference (about 6 minutes)")
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
@@ -52,10 +53,15 @@ def main() -> None:
     per_region = args.n_grasps // 2
     with tempfile.TemporaryDirectory() as tmp:
         timed(model, inp, regions, 8, None)  # warm-up
-        bare, _ = timed(model, inp, regions, per_region, None)
-        logged, size = timed(model, inp, regions, per_region, Path(tmp) / "run.mcap")
+        # Interleaved repeats, medians: single runs on this machine vary by up to 20 %.
+        runs = [(timed(model, inp, regions, per_region, None)[0],
+                 timed(model, inp, regions, per_region, Path(tmp) / "run.mcap"))
+                for _ in range(args.repeats)]
+        bare = float(np.median([b for b, _ in runs]))
+        logged = float(np.median([t for _, (t, _) in runs]))
+        size = runs[-1][1][1]
         print(f"1. {args.n_grasps} part-guided grasps, 2 regions, 120 steps x 2 updates "
-              f"(small model, {Path(args.model).name})")
+              f"(small model, {Path(args.model).name}; median of {args.repeats})")
         print(f"  without log {bare:6.2f} s   with MCAP log {logged:6.2f} s ({size / 2**20:.1f} MB)   "
               f"overhead {100 * (logged / bare - 1):+5.1f} %   goal 15 s -> {15 / logged:.1f}x")
         if args.no_paper:

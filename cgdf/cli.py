@@ -138,6 +138,8 @@ def _sampling_arguments(p, *, model_required: bool) -> None:
                    help="log gripper markers every N steps (exact state is logged every step)")
     p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
     p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
+    p.add_argument("--fit-step", type=float, default=None,
+                   help="step size of the fit steps (default 1e-2; ~3e-4 for σ-scaled models)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -176,6 +178,12 @@ def _add_train(sub) -> None:
                        help="weight of the auxiliary SDF loss (default 1.0)")
     train.add_argument("--negative-weight", type=float, default=None,
                        help="weight of the hard-negative energy contrast (default 0.2; 0: off)")
+    train.add_argument("--energy-scaling", default=None, choices=("none", "sigma"),
+                       help="raw energy (default, SE3DiF) or divided by σ(k)")
+    train.add_argument("--noise-draw", default=None, choices=("uniform_k", "log_sigma"),
+                       help="diffusion times: k uniform (default, SE3DiF) or log σ uniform")
+    train.add_argument("--score-weighting", default=None, choices=("none", "sigma"),
+                       help="score loss |∇E − z/σ| (default, SE3DiF) or |σ∇E − z|")
     train.add_argument("--seed", type=int, default=None, help="random seed")
     train.add_argument("--rerun", metavar="FILE.rrd", help="also log the loss curves to rerun")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -188,6 +196,8 @@ def _add_train(sub) -> None:
     quality.add_argument("--n-grasps", type=int, default=300, help="grasps sampled per object")
     quality.add_argument("--max-objects", type=int, default=None, help="first N objects only")
     quality.add_argument("--seed", type=int, default=0, help="random seed")
+    quality.add_argument("--fit-step", type=float, default=None,
+                         help="step size of the sampler's fit steps (default 1e-2)")
     quality.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     quality.set_defaults(func=_model_quality)
 
@@ -203,9 +213,13 @@ def _train(args: argparse.Namespace) -> int:
         "steps": args.steps, "lr": args.lr, "batch_objects": args.batch_objects,
         "grasps_per_object": args.grasps_per_object, "seed": args.seed,
         "sdf_weight": args.sdf_weight, "negative_weight": args.negative_weight,
+        "noise_draw": args.noise_draw, "score_weighting": args.score_weighting,
     }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
-    trainer = Trainer(args.data, args.out, preset(args.config, args.arch), config,
+    model_config = preset(args.config, args.arch)
+    if args.energy_scaling is not None:
+        model_config = replace(model_config, energy_scaling=args.energy_scaling)
+    trainer = Trainer(args.data, args.out, model_config, config,
                       device=args.device, resume=args.resume, rerun=args.rerun)
     result = trainer.run(progress=not args.no_progress)
     print(json.dumps(result))
@@ -220,10 +234,13 @@ def _model_quality(args: argparse.Namespace) -> int:
 
     from cgdf.checkpoint import load_model
     from cgdf.eval.model_quality import evaluate_split
+    from cgdf.sampling.cli_run import schedule_from_args
 
     model, _ = load_model(args.model)
+    schedule = schedule_from_args(argparse.Namespace(fit_step=args.fit_step))
     result = evaluate_split(model, args.data, args.split, n_grasps=args.n_grasps,
-                            max_objects=args.max_objects, seed=args.seed, progress=True)
+                            max_objects=args.max_objects, seed=args.seed, schedule=schedule,
+                            progress=True)
     summary = result.summary()
     print(f"{args.split}: {summary['objects']} objects; success {summary['success']:.1%} "
           f"(lower-energy half {summary['success_low_energy']:.1%}), colliding "
@@ -382,6 +399,8 @@ def table_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-objects", type=int, default=None, help="first N objects per split")
     p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
     p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
+    p.add_argument("--fit-step", type=float, default=None,
+                   help="step size of the fit steps (default 1e-2; ~3e-4 for σ-scaled models)")
     p.add_argument("--mu", type=float, default=0.4, help="friction coefficient of the FC test")
     _lift_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="random seed")

@@ -20,7 +20,8 @@ import torch
 
 from cgdf.checkpoint import data_fingerprint, read_checkpoint, save_checkpoint
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
-from cgdf.diffusion.score import contrast_loss, denoising_loss, draw_noise, sdf_loss
+from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
+                                  draw_noise, sdf_loss)
 from cgdf.model import GraspEnergyModel, ModelConfig, pose_to_center_rotation
 
 
@@ -41,6 +42,10 @@ class TrainConfig:
     """Hard negatives per object (near misses that collide or are not antipodal; 0 = off)."""
     negative_weight: float = 0.2
     """Weight of ``softplus(E(good) − E(near miss))`` at the smallest noise level."""
+    noise_draw: str = "uniform_k"
+    """Diffusion times: ``uniform_k`` (SE3DiF) or ``log_sigma``; see ``NOISE_DRAWS``."""
+    score_weighting: str = "none"
+    """``none`` (``|∇E − z/σ|``, SE3DiF) or ``sigma`` (``|σ∇E − z|``)."""
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 250
@@ -49,8 +54,14 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
+        for name, allowed in (("noise_draw", NOISE_DRAWS), ("score_weighting", SCORE_WEIGHTINGS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"TrainConfig.{name}: expected one of {allowed}, "
+                                 f"got {getattr(self, name)!r}")
         for f in fields(self):
             value = getattr(self, f.name)
+            if isinstance(value, str):
+                continue
             may_be_zero = f.name in ("weight_decay", "max_minutes", "seed", "warmup_steps",
                                        "negatives_per_object", "negative_weight")
             if not (value >= 0 if may_be_zero else value > 0):  # NaN fails both
@@ -178,7 +189,8 @@ class Trainer:
         """Losses on this rank's share of ``items`` (the step's objects; all of them when
         ``share`` is false), with the noise of the whole step drawn first so the share does not
         change what each object sees."""
-        k, z = draw_noise(len(items), self.config.grasps_per_object, generator, self.device)
+        k, z = draw_noise(len(items), self.config.grasps_per_object, generator, self.device,
+                          self.config.noise_draw)
         if share:
             part = slice(self.dist.rank, None, self.dist.world)
             items, k, z = items[part], k[part], z[part]
@@ -186,7 +198,8 @@ class Trainer:
         batch = {key: torch.stack([it[key] for it in items]).to(self.device) for key in keys}
         latent = self.model.encode(batch["points"])
         centers, rotations = pose_to_center_rotation(batch["grasps"], self.model.grasp_center)
-        out = {"score": denoising_loss(self.model, latent, centers, rotations, k, z),
+        out = {"score": denoising_loss(self.model, latent, centers, rotations, k, z,
+                                       self.config.score_weighting),
                "sdf": sdf_loss(self.model, latent, batch["sdf_points"], batch["sdf"])}
         total = out["score"] + self.config.sdf_weight * out["sdf"]
         if "negatives" in batch:

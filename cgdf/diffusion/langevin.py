@@ -18,7 +18,8 @@ from cgdf.diffusion.score import K_MIN, random_rotations, sigma, so3_exp
 
 @dataclass(frozen=True)
 class LangevinSchedule:
-    """SE3DiF's settings: 70 annealed steps then 50 noiseless fit steps, 2 updates each."""
+    """SE3DiF's schedule (70 annealed steps then 50 noiseless fit steps, 2 updates each) with
+    a fit step chosen for our models."""
 
     steps: int = 70
     fit_steps: int = 50
@@ -26,7 +27,11 @@ class LangevinSchedule:
     base_step: float = 1e-3
     """Step size at the smallest noise; it grows with ``σ(k)² / σ(k_min)²``."""
     noise_scale: float = 0.5
-    fit_step: float = 3e-3
+    fit_step: float = 1e-2
+    """Step size of the noiseless fit steps. SE3DiF uses 3e-3; our shipped small model's energy
+    is flatter at ``k_min``, and 1e-2 lifts its held-out success from 10.9 % to 14.2 % (2e-3 to
+    3e-2 measured). A model trained with ``energy_scaling="sigma"`` is ~100× steeper there and
+    wants ~3e-4."""
 
     def phases(self) -> list[tuple[float, float, float]]:
         """``(k, step size, noise)`` for every outer step."""

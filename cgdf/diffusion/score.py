@@ -11,11 +11,12 @@ gripper about its own grasp centre, not about the object origin. The score is
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import torch
 
-from cgdf.diffusion.schedule import K_MIN, SCHEDULE_BASE, sigma  # noqa: F401 (re-exported)
+from cgdf.diffusion.schedule import K_MIN, SCHEDULE_BASE, k_of_sigma, sigma  # noqa: F401 (re-exported)
 from cgdf.model.energy import GraspEnergyModel, ShapeLatent
 
 
@@ -52,12 +53,27 @@ def random_rotations(shape: tuple[int, ...], generator: torch.Generator | None =
     ], -2)
 
 
-def draw_noise(b: int, g: int, generator: torch.Generator | None = None, device=None):
-    """Diffusion times ``k ~ U(k_min, 1)`` ``(b, g)`` and standard normals ``z (b, g, 6)``.
+NOISE_DRAWS = ("uniform_k", "log_sigma")
+"""How training draws diffusion times: ``k ~ U(k_min, 1)`` (SE3DiF), or ``log σ`` uniform between
+``σ(k_min)`` and ``σ(1)``, which spends as many samples on every octave of noise, so the small
+noise levels that set a grasp's final precision are not 3 % of the batch."""
+
+
+def draw_noise(b: int, g: int, generator: torch.Generator | None = None, device=None,
+               draw: str = "uniform_k"):
+    """Diffusion times ``k (b, g)`` drawn as ``draw`` says (:data:`NOISE_DRAWS`) and standard
+    normals ``z (b, g, 6)``.
 
     Drawn for a whole step at once so that data-parallel ranks, each taking its share of the
     objects, see exactly the noise a single process would."""
-    k = K_MIN + (1 - K_MIN) * torch.rand(b, g, generator=generator, device=device)
+    u = torch.rand(b, g, generator=generator, device=device)
+    if draw == "uniform_k":
+        k = K_MIN + (1 - K_MIN) * u
+    elif draw == "log_sigma":
+        lo, hi = (math.log(float(sigma(torch.tensor(x)))) for x in (K_MIN, 1.0))
+        k = k_of_sigma(torch.exp(lo + (hi - lo) * u)).clamp(K_MIN, 1.0)
+    else:
+        raise ValueError(f"noise draw: expected one of {NOISE_DRAWS}, got {draw!r}")
     z = torch.randn(b, g, 6, generator=generator, device=device)
     return k, z
 
@@ -89,20 +105,29 @@ def energy_and_score(model: GraspEnergyModel, latent: ShapeLatent, centers: torc
                             model.config.translation_unit, create_graph=create_graph)
 
 
+SCORE_WEIGHTINGS = ("none", "sigma")
+
+
 def denoising_loss(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
-                   rotations: torch.Tensor, k: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+                   rotations: torch.Tensor, k: torch.Tensor, z: torch.Tensor,
+                   weighting: str = "none") -> torch.Tensor:
     """Denoising score matching as SE3DiF: ``mean |∇_v E(noised) − z/σ|`` (L1), with the noise
-    ``(k, z)`` from :func:`draw_noise`.
+    ``(k, z)`` from :func:`draw_noise`; ``weighting="sigma"`` compares ``σ∇E`` with ``z``
+    instead, so every noise level contributes terms of one size.
 
     The energy is a negative log density, so its gradient at a noised grasp should point along
-    the noise that made it (``∇E ≈ z/σ``). Unweighted L1 gives every sample a gradient of the
-    same size whatever its σ, so the small noise levels that set the final precision are
-    learned as much as the large ones. (A σ-weighted loss, ``|σ∇E − z|``, scales them down by σ;
-    our first small run with it reached only 2 % successful samples after 24 minutes.)
+    the noise that made it (``∇E ≈ z/σ``): its size grows as ``1/σ``, 31 at ``k_min``. A model
+    whose energy is not scaled by ``1/σ`` (``energy_scaling="none"``) has to produce that range
+    itself and in practice stays flat at small σ; see :class:`~cgdf.model.ModelConfig`.
     """
+    if weighting not in SCORE_WEIGHTINGS:
+        raise ValueError(f"score weighting: expected one of {SCORE_WEIGHTINGS}, got {weighting!r}")
     noisy_c, noisy_r = perturb(centers, rotations, k, z, model.config.translation_unit)
     _, grad = energy_and_score(model, latent, noisy_c, noisy_r, k, create_graph=True)
-    return (grad - z / sigma(k).unsqueeze(-1)).abs().mean()
+    s = sigma(k).unsqueeze(-1)
+    if weighting == "sigma":
+        return (s * grad - z).abs().mean()
+    return (grad - z / s).abs().mean()
 
 
 def sdf_loss(model: GraspEnergyModel, latent: ShapeLatent, points: torch.Tensor,
@@ -124,4 +149,8 @@ def contrast_loss(model: GraspEnergyModel, latent: ShapeLatent, good: torch.Tens
     poses = torch.cat([good[:, :n], negatives[:, :n]], dim=1)
     k = torch.full(poses.shape[:2], K_MIN, device=poses.device)
     e = model.energy(latent, poses, k)
+    if model.config.energy_scaling == "sigma":
+        # Compare the head's outputs: the scaled energy is 31× steeper at k_min, and a margin
+        # that steep swamps the other losses (a tiny model's energy went flat with it).
+        e = e * sigma(k)
     return torch.nn.functional.softplus(e[:, :n] - e[:, n:]).mean()

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 
 ARCHS = ("cgdf", "se3diff")
+ENERGY_SCALINGS = ("none", "sigma")
 
 
 @dataclass(frozen=True)
@@ -41,10 +42,19 @@ class ModelConfig:
     """Metres per unit of the diffusion's translation coordinate (the peers' ×8)."""
     sdf_clip: float = 0.1
     """SDF targets and predictions are compared clipped to ±this (m)."""
+    energy_scaling: str = "none"
+    """``none``: the energy is the head's raw output (SE3DiF). ``sigma``: the output divided by
+    ``σ(k)``, so the network produces gradients of one size at every noise level while ``∇E``
+    grows as ``1/σ`` (31× at ``k_min``), as the score must. ``sigma`` makes the energy far
+    steeper at small noise but, trained as long as ``small``, did not sample better (see the
+    README's Training section); it also wants a ~10× smaller ``fit_step``."""
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
             raise ValueError(f"arch: expected one of {ARCHS}, got {self.arch!r}")
+        if self.energy_scaling not in ENERGY_SCALINGS:
+            raise ValueError(f"energy_scaling: expected one of {ENERGY_SCALINGS}, "
+                             f"got {self.energy_scaling!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name == "n_closing_points":

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from cgdf.diffusion.schedule import sigma
 from cgdf.model.config import ModelConfig
 from cgdf.model.encoders import GlobalEncoder, TriPlaneEncoder
 from cgdf.model.planes import sample_planes
@@ -160,7 +161,8 @@ class GraspEnergyModel(nn.Module):
         points = centers.unsqueeze(2) + torch.einsum("bgij,qj->bgqi", rotations, self.query_offsets)
         kq = k.unsqueeze(-1).expand(b, g, q).reshape(b, g * q)
         feats = self.point_features(latent, points.reshape(b, g * q, 3), kq)
-        return self.head(feats.reshape(b, g, -1)).squeeze(-1)
+        e = self.head(feats.reshape(b, g, -1)).squeeze(-1)
+        return e / sigma(k) if self.config.energy_scaling == "sigma" else e
 
     def energy(self, latent: ShapeLatent, poses: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         """Energy ``(B, G)`` of gripper poses ``(B, G, 4, 4)`` (object frame, m)."""

@@ -18,14 +18,14 @@ from cgdf.sampling.sampler import SamplerConfig
 
 
 def schedule_from_args(args: argparse.Namespace) -> LangevinSchedule:
-    """The default schedule with ``--steps`` / ``--fit-steps`` applied and checked."""
+    """The default schedule with ``--steps`` / ``--fit-steps`` / ``--fit-step`` applied and
+    checked."""
     s = LangevinSchedule()
-    if args.steps is not None:
-        s = replace(s, steps=args.steps)
-    if args.fit_steps is not None:
-        s = replace(s, fit_steps=args.fit_steps)
-    if s.steps < 1 or s.fit_steps < 0:
-        raise ValueError("--steps must be >= 1 and --fit-steps >= 0")
+    for name in ("steps", "fit_steps", "fit_step"):
+        if getattr(args, name, None) is not None:
+            s = replace(s, **{name: getattr(args, name)})
+    if s.steps < 1 or s.fit_steps < 0 or not s.fit_step > 0:
+        raise ValueError("--steps must be >= 1, --fit-steps >= 0 and --fit-step > 0")
     return s
 
 

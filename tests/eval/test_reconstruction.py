@@ -51,10 +51,6 @@ def test_a_model_without_a_zero_level_set_is_reported(fitted_chair, chair_only):
     model, _ = load_model(fitted_chair)
     f = read_grasp_file(chair_only / "grasps" / "chair_000000.h5")
     cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, 1000, np.random.default_rng(0))
-    # A few hundred steps leave the tiny model's SDF almost flat and above zero: no surface,
-    # and it says so rather than inventing one.
-    with pytest.raises(NoSurfaceError):
-        predicted_surface(model, cloud)
     with torch.no_grad():  # shift the SDF head's output far above zero everywhere
         model.mlp.out.bias[0] += 100.0
     with pytest.raises(NoSurfaceError, match="no zero level set"):

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from cgdf import kin
-from cgdf.diffusion.score import energy_and_score, hat, random_rotations, sigma, so3_exp
+from cgdf.diffusion.score import (K_MIN, denoising_loss, draw_noise, energy_and_score, hat,
+                                  k_of_sigma, random_rotations, sigma, so3_exp)
 from cgdf.model import GraspEnergyModel, preset
 from cgdf.model.planes import sample_planes
 from cgdf.model.vn import VNLeakyReLU, VNLinear, VNResnetBlock
@@ -142,6 +143,52 @@ def test_so3_exp_matches_the_kinematics_core():
 def test_noise_schedule_values():
     s = sigma(torch.tensor([1e-3, 0.5, 1.0]))
     assert np.allclose(s.numpy(), [0.0316, 0.601, 0.736], atol=1e-3)
+    k = torch.tensor([1e-3, 0.01, 0.3, 1.0], dtype=torch.float64)
+    assert torch.allclose(k_of_sigma(sigma(k)), k, rtol=1e-9)
+
+
+def test_noise_draws_spread_as_documented():
+    g = torch.Generator().manual_seed(0)
+    k, z = draw_noise(8, 500, g, draw="uniform_k")
+    assert z.shape == (8, 500, 6) and 0.47 < (k < 0.5).float().mean() < 0.53
+    k, _ = draw_noise(8, 500, g, draw="log_sigma")
+    assert k.min() >= K_MIN and k.max() <= 1
+    # Half of the draws below the geometric mean of σ(k_min) and σ(1).
+    middle = (sigma(torch.tensor(K_MIN)) * sigma(torch.tensor(1.0))).sqrt()
+    assert 0.47 < (sigma(k) < middle).float().mean() < 0.53
+    with pytest.raises(ValueError, match="noise draw: expected one of"):
+        draw_noise(1, 1, g, draw="uniform")
+
+
+def test_energy_scaling_divides_the_head_by_sigma():
+    torch.manual_seed(0)
+    scaled = GraspEnergyModel.from_config(replace(TINY, energy_scaling="sigma")).eval()
+    raw = GraspEnergyModel.from_config(replace(TINY, energy_scaling="none")).eval()
+    raw.load_state_dict(scaled.state_dict())
+    latent = scaled.encode(_cloud(b=1))
+    c = torch.zeros(1, 3, 3)
+    r = random_rotations((1, 3), torch.Generator().manual_seed(1))
+    k = torch.tensor([[K_MIN, 0.3, 1.0]])
+    with torch.no_grad():
+        assert torch.allclose(scaled.energy_at(latent, c, r, k) * sigma(k),
+                              raw.energy_at(latent, c, r, k), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="energy_scaling: expected one of"):
+        replace(TINY, energy_scaling="log")
+
+
+def test_sigma_weighting_scales_the_score_loss_by_sigma():
+    torch.manual_seed(0)
+    model = GraspEnergyModel.from_config(TINY).double()
+    latent = model.encode(_cloud(b=1).double())
+    c = torch.zeros(1, 4, 3, dtype=torch.float64)
+    r = random_rotations((1, 4), torch.Generator().manual_seed(2)).double()
+    k = torch.full((1, 4), 0.05, dtype=torch.float64)
+    z = torch.randn(1, 4, 6, dtype=torch.float64)
+    plain = denoising_loss(model, latent, c, r, k, z, "none")
+    weighted = denoising_loss(model, latent, c, r, k, z, "sigma")
+    assert torch.allclose(weighted, sigma(k[0, 0]) * plain)
+    with pytest.raises(ValueError, match="score weighting: expected one of"):
+        denoising_loss(model, latent, c, r, k, z, "sigma2")
 
 
 def test_presets_have_the_stated_sizes():

@@ -147,6 +147,10 @@ def test_bad_train_configs_are_rejected():
         TrainConfig(batch_objects=0)
     with pytest.raises(ValueError, match="TrainConfig.lr must be positive"):
         TrainConfig(lr=float("nan"))
+    with pytest.raises(ValueError, match="TrainConfig.noise_draw: expected one of"):
+        TrainConfig(noise_draw="loguniform")
+    with pytest.raises(ValueError, match="TrainConfig.score_weighting: expected one of"):
+        TrainConfig(score_weighting="inverse")
 
 
 GLOO_SCRIPT = textwrap.dedent("""
@@ -185,15 +189,21 @@ def test_train_and_model_quality_commands(tiny_data, tmp_path, capsys):
     out, rrd = tmp_path / "run", tmp_path / "losses.rrd"
     assert main(["train", "--data", str(tiny_data), "--out", str(out), "--steps", "2",
                  "--batch-objects", "2", "--grasps-per-object", "4", "--device", "cpu",
-                 "--rerun", str(rrd), "--no-progress"]) == 0
+                 "--energy-scaling", "sigma", "--noise-draw", "log_sigma",
+                 "--score-weighting", "sigma", "--rerun", str(rrd), "--no-progress"]) == 0
     assert "cgdf model-quality" in capsys.readouterr().out
+    payload = read_checkpoint(out / "last.pt")
+    assert payload["model_config"]["energy_scaling"] == "sigma"
+    assert (payload["train_config"]["noise_draw"], payload["train_config"]["score_weighting"]) == (
+        "log_sigma", "sigma")
     rows: dict[str, int] = {}
     for chunk in RrdReader(str(rrd)).stream():
         rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
     assert rows["/train/score"] == 2 and rows["/train/sdf"] == 2
     report = tmp_path / "quality.json"
     assert main(["model-quality", str(out / "model.pt"), "--data", str(tiny_data),
-                 "--split", "test", "--n-grasps", "6", "--json", str(report)]) == 0
+                 "--split", "test", "--n-grasps", "6", "--fit-step", "3e-4",
+                 "--json", str(report)]) == 0
     result = json.loads(report.read_text())
     assert result["summary"]["objects"] == 1
     assert 0.0 <= result["summary"]["success"] <= 1.0
