@@ -52,7 +52,7 @@ def test_bad_table_inputs(fitted_chair, chair_only, tmp_path, capsys):
             "--out", str(tmp_path / "t"), "--no-progress"]
     assert main(base + ["--steps", "0"]) == 2
     assert "--steps must be >= 1" in capsys.readouterr().err
-    assert main(base + ["--fit-step", "-1e-3"]) == 2
+    assert main(base + ["--fit-step", "0"]) == 2
     assert "--fit-step > 0" in capsys.readouterr().err
     assert main(base + ["--n-grasps", "0"]) == 2
     assert "--n-grasps must be >= 1" in capsys.readouterr().err
