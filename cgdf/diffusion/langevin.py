@@ -30,8 +30,8 @@ class LangevinSchedule:
     fit_step: float = 1e-2
     """Step size of the noiseless fit steps. SE3DiF uses 3e-3; our shipped small model's energy
     is flatter at ``k_min``, and 1e-2 lifts its held-out success from 10.9 % to 14.2 % (2e-3 to
-    3e-2 measured). A model trained with ``energy_scaling="sigma"`` is ~100× steeper there and
-    wants ~3e-4."""
+    3e-2 measured). A model trained with ``energy_scaling="sigma"`` is far steeper there
+    (gradient norms of 200–800) and wants about 3e-4."""
 
     def phases(self) -> list[tuple[float, float, float]]:
         """``(k, step size, noise)`` for every outer step."""

@@ -56,7 +56,7 @@ def random_rotations(shape: tuple[int, ...], generator: torch.Generator | None =
 NOISE_DRAWS = ("uniform_k", "log_sigma")
 """How training draws diffusion times: ``k ~ U(k_min, 1)`` (SE3DiF), or ``log σ`` uniform between
 ``σ(k_min)`` and ``σ(1)``, which spends as many samples on every octave of noise, so the small
-noise levels that set a grasp's final precision are not 3 % of the batch."""
+noise levels that set a grasp's final precision are not 4 % of the batch (σ < 0.2)."""
 
 
 def draw_noise(b: int, g: int, generator: torch.Generator | None = None, device=None,

@@ -47,7 +47,7 @@ class ModelConfig:
     ``σ(k)``, so the network produces gradients of one size at every noise level while ``∇E``
     grows as ``1/σ`` (31× at ``k_min``), as the score must. ``sigma`` makes the energy far
     steeper at small noise but, trained as long as ``small``, did not sample better (see the
-    README's Training section); it also wants a ~10× smaller ``fit_step``."""
+    README's Training section); it also wants a sampler ``fit_step`` of about 3e-4."""
 
     def __post_init__(self) -> None:
         if self.arch not in ARCHS:
