@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 
 from cgdf.checkpoint import data_fingerprint, read_checkpoint, save_checkpoint
+from cgdf.config_checks import check_numbers
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
                                   draw_noise, sdf_loss)
@@ -58,15 +59,9 @@ class TrainConfig:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TrainConfig.{name}: expected one of {allowed}, "
                                  f"got {getattr(self, name)!r}")
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, str):
-                continue
-            may_be_zero = f.name in ("weight_decay", "max_minutes", "seed", "warmup_steps",
-                                       "negatives_per_object", "negative_weight")
-            if not (value >= 0 if may_be_zero else value > 0):  # NaN fails both
-                raise ValueError(f"TrainConfig.{f.name} must be "
-                                 f"{'>= 0' if may_be_zero else 'positive'}, got {value}")
+        check_numbers(self, "TrainConfig.", skip=("noise_draw", "score_weighting"),
+                      may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
+                                   "negatives_per_object", "negative_weight"))
 
     def sample_config(self) -> SampleConfig:
         return SampleConfig(n_points=self.cloud_points, n_sdf=self.sdf_points,

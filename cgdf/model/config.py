@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
+from cgdf.config_checks import check_numbers
+
 ARCHS = ("cgdf", "se3diff")
 ENERGY_SCALINGS = ("none", "sigma")
 
@@ -55,13 +57,11 @@ class ModelConfig:
         if self.energy_scaling not in ENERGY_SCALINGS:
             raise ValueError(f"energy_scaling: expected one of {ENERGY_SCALINGS}, "
                              f"got {self.energy_scaling!r}")
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "n_closing_points":
-                if not 0 <= value <= 6:
-                    raise ValueError(f"ModelConfig.n_closing_points must be in 0..6, got {value}")
-            elif isinstance(value, (int, float)) and not isinstance(value, bool) and value <= 0:
-                raise ValueError(f"ModelConfig.{f.name} must be positive, got {value}")
+        if not 0 <= self.n_closing_points <= 6:
+            raise ValueError(f"ModelConfig.n_closing_points must be in 0..6, "
+                             f"got {self.n_closing_points}")
+        check_numbers(self, "ModelConfig.",
+                      skip=("arch", "gripper", "energy_scaling", "n_closing_points"))
 
     @property
     def n_points(self) -> int:

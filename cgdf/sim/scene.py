@@ -8,11 +8,12 @@ World frame = the object's mesh frame; gravity is along −z and starts switched
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from cgdf import kin
+from cgdf.config_checks import check_numbers
 
 FINGERS = ("left_finger", "right_finger")
 # Gripper geoms collide with the object only: contype/conaffinity bits 1 (gripper) and 2 (object).
@@ -45,12 +46,7 @@ class LiftSettings:
 
     def __post_init__(self) -> None:
         kin.Gripper.named(self.gripper)  # raises on an unknown name
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if f.name == "gripper":
-                continue
-            if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-                raise ValueError(f"lift settings: {f.name} must be a positive number, got {value}")
+        check_numbers(self, "lift settings: ", skip=("gripper",), positive="a positive number")
 
 
 def _floats(values) -> str:

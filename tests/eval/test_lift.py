@@ -119,6 +119,8 @@ def test_bad_inputs_name_the_problem(bar):
         simulate_pairs(parts, mesh, skew[None])
     with pytest.raises(ValueError, match="friction must be a positive"):
         LiftSettings(friction=0.0)
+    with pytest.raises(ValueError, match="lift settings: density must be a positive number"):
+        LiftSettings(density="heavy")
     with pytest.raises(ValueError, match="workers: expected at least 1"):
         simulate_pairs(parts, mesh, good[None], workers=0)
     with pytest.raises(ValueError, match="unknown gripper"):

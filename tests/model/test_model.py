@@ -174,6 +174,8 @@ def test_energy_scaling_divides_the_head_by_sigma():
                               raw.energy_at(latent, c, r, k), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="energy_scaling: expected one of"):
         replace(TINY, energy_scaling="log")
+    with pytest.raises(ValueError, match="ModelConfig.plane_half_extent must be positive"):
+        replace(TINY, plane_half_extent=float("nan"))
 
 
 def test_sigma_weighting_scales_the_score_loss_by_sigma():

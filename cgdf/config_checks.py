@@ -1,0 +1,22 @@
+"""One check for the numeric fields of the frozen settings dataclasses (model, training, lift)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+
+def check_numbers(settings, prefix: str, *, skip: tuple[str, ...] = (),
+                  may_be_zero: tuple[str, ...] = (), positive: str = "positive") -> None:
+    """Raises ``ValueError("{prefix}{name} must be {positive} …")`` unless every field of the
+    dataclass ``settings`` outside ``skip`` is a finite number above zero (at or above zero for
+    ``may_be_zero``). NaN and non-numbers fail."""
+    for f in fields(settings):
+        if f.name in skip:
+            continue
+        value = getattr(settings, f.name)
+        zero_ok = f.name in may_be_zero
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (number and math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
+            raise ValueError(f"{prefix}{f.name} must be {'>= 0' if zero_ok else positive}, "
+                             f"got {value}")
