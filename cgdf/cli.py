@@ -162,11 +162,17 @@ def _add_train(sub) -> None:
                            help="train a grasp energy model by SE(3) denoising score matching")
     train.add_argument("--data", required=True, help="dataset directory (from `cgdf dataset make`)")
     train.add_argument("--out", required=True, help="run directory (checkpoints, logs)")
-    train.add_argument("--arch", default="cgdf", choices=("cgdf", "se3diff"),
-                       help="tri-plane features (cgdf) or one global latent (se3diff baseline)")
-    train.add_argument("--config", default="small", choices=("small", "paper"),
-                       help="model size: small (CPU) or paper (the peers' sizes, for a GPU)")
+    train.add_argument("--arch", default=None, choices=("cgdf", "se3diff"),
+                       help="tri-plane features (cgdf, the default) or one global latent "
+                            "(se3diff baseline)")
+    train.add_argument("--config", default=None, choices=("small", "paper"),
+                       help="model size: small (CPU, the default) or paper (the peers' sizes, "
+                            "for a GPU)")
     train.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    train.add_argument("--init", metavar="CKPT",
+                       help="start from this checkpoint's weights and model config (a fresh "
+                            "optimiser and schedule: fine-tuning); not with --arch, --config "
+                            "or --energy-scaling")
     train.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
     train.add_argument("--steps", type=int, default=None, help="total optimiser steps")
     train.add_argument("--max-minutes", type=float, default=0.0,
@@ -178,6 +184,11 @@ def _add_train(sub) -> None:
                        help="weight of the auxiliary SDF loss (default 1.0)")
     train.add_argument("--negative-weight", type=float, default=None,
                        help="weight of the hard-negative energy contrast (default 0.2; 0: off)")
+    train.add_argument("--mined-negatives", type=int, default=None,
+                       help="of each object's 16 hard negatives, how many are the model's own "
+                            "failed samples (default 0: off)")
+    train.add_argument("--mine-every", type=int, default=None,
+                       help="steps between mining rounds (default 4)")
     train.add_argument("--energy-scaling", default=None, choices=("none", "sigma"),
                        help="raw energy (default, SE3DiF) or divided by σ(k)")
     train.add_argument("--noise-draw", default=None, choices=("uniform_k", "log_sigma"),
@@ -214,13 +225,19 @@ def _train(args: argparse.Namespace) -> int:
         "grasps_per_object": args.grasps_per_object, "seed": args.seed,
         "sdf_weight": args.sdf_weight, "negative_weight": args.negative_weight,
         "noise_draw": args.noise_draw, "score_weighting": args.score_weighting,
+        "mined_negatives": args.mined_negatives, "mine_every": args.mine_every,
     }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
-    model_config = preset(args.config, args.arch)
+    model_flags = [f"--{n.replace('_', '-')}" for n in ("arch", "config", "energy_scaling")
+                   if getattr(args, n) is not None]
+    if args.init and model_flags:
+        raise ValueError(f"--init takes the model config from {args.init}; drop "
+                         f"{', '.join(model_flags)}")
+    model_config = preset(args.config or "small", args.arch or "cgdf")
     if args.energy_scaling is not None:
         model_config = replace(model_config, energy_scaling=args.energy_scaling)
     trainer = Trainer(args.data, args.out, model_config, config,
-                      device=args.device, resume=args.resume, rerun=args.rerun)
+                      device=args.device, resume=args.resume, init=args.init, rerun=args.rerun)
     result = trainer.run(progress=not args.no_progress)
     print(json.dumps(result))
     print(f"{args.out}/model.pt: step {result['step']}; next: "

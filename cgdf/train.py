@@ -23,6 +23,7 @@ from cgdf.config_checks import check_numbers
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
                                   draw_noise, sdf_loss)
+from cgdf.mining import MiningSettings, NegativeMiner
 from cgdf.model import GraspEnergyModel, ModelConfig, pose_to_center_rotation
 
 
@@ -47,6 +48,15 @@ class TrainConfig:
     """Diffusion times: ``uniform_k`` (SE3DiF) or ``log_sigma``; see ``NOISE_DRAWS``."""
     score_weighting: str = "none"
     """``none`` (``|∇E − z/σ|``, SE3DiF) or ``sigma`` (``|σ∇E − z|``)."""
+    mined_negatives: int = 0
+    """Of each object's ``negatives_per_object``, how many are the model's own failed samples
+    (:mod:`cgdf.mining`); 0 = off."""
+    mine_every: int = 4
+    """Steps between mining rounds; a round samples on that step's objects."""
+    mine_grasps: int = 32
+    mine_steps: int = 35
+    mine_fit_steps: int = 25
+    """The mining sampler's schedule: a shorter one than sampling's 70 + 50."""
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 250
@@ -61,7 +71,14 @@ class TrainConfig:
                                  f"got {getattr(self, name)!r}")
         check_numbers(self, "TrainConfig.", skip=("noise_draw", "score_weighting"),
                       may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
-                                   "negatives_per_object", "negative_weight"))
+                                   "negatives_per_object", "negative_weight",
+                                   "mined_negatives"))
+        if self.mined_negatives > self.negatives_per_object:
+            raise ValueError(f"TrainConfig.mined_negatives ({self.mined_negatives}) cannot exceed "
+                             f"negatives_per_object ({self.negatives_per_object})")
+        if self.mined_negatives and not self.negative_weight:
+            raise ValueError("TrainConfig.mined_negatives needs negative_weight > 0 (mined "
+                             "grasps enter the energy contrast)")
 
     def sample_config(self) -> SampleConfig:
         return SampleConfig(n_points=self.cloud_points, n_sdf=self.sdf_points,
@@ -120,7 +137,7 @@ class Trainer:
 
     def __init__(self, data: str | os.PathLike, out: str | os.PathLike, model_config: ModelConfig,
                  config: TrainConfig, *, device: str = "cpu", resume: bool = False,
-                 rerun: str | None = None) -> None:
+                 init: str | os.PathLike | None = None, rerun: str | None = None) -> None:
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.device = torch.device(device)
@@ -129,7 +146,14 @@ class Trainer:
         self.step = 0
         self.history: list[dict] = []
         self.threshold: float | None = None
+        self.initialised_from: dict | None = None
         payload = None
+        start = None  # weights to start from (``init``), when not resuming
+        if init is not None and not resume:
+            start = read_checkpoint(init, self.device)
+            model_config = ModelConfig.from_dict(start["model_config"])
+            self.initialised_from = {"path": str(init), "step": int(start.get("step", 0)),
+                                     "data_fingerprint": start.get("data_fingerprint")}
         if resume:
             payload = read_checkpoint(self.out / "last.pt", self.device)
             model_config = ModelConfig.from_dict(payload["model_config"])
@@ -142,9 +166,16 @@ class Trainer:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(config.seed)  # the same initial weights for the same seed
             self.model = GraspEnergyModel.from_config(model_config).to(self.device)
+        if start is not None:
+            self.model.load_state_dict(start["model"])
         self.train_set = GraspDataset(data, "train", config=config.sample_config(), seed=config.seed)
         self.val_set = _maybe_dataset(data, "val", config)
         self.fingerprint = data_fingerprint(data, self.train_set.names)
+        self.miner = None
+        if config.mined_negatives:
+            self.miner = NegativeMiner(self.train_set, MiningSettings(
+                config.mined_negatives, config.mine_grasps, config.mine_steps,
+                config.mine_fit_steps, config.seed), model_config.gripper)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
                                            weight_decay=config.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -204,8 +235,14 @@ class Trainer:
         return out
 
     def train_step(self) -> dict[str, float]:
-        self.model.train()
         items = [self.train_set[i] for i in self.batch_indices(self.step)]
+        mined = None
+        if self.miner is not None:
+            # Every rank mines all of the step's objects, so the pools agree across ranks.
+            if self.step % self.config.mine_every == 0:
+                mined = self.miner.mine(self.model, items, self.step)
+            self.miner.fill(items, self.step)
+        self.model.train()
         g = torch.Generator(device=self.device).manual_seed(self.config.seed * 7919 + self.step)
         losses = self.losses(items, g)
         self.optimizer.zero_grad(set_to_none=True)
@@ -217,6 +254,8 @@ class Trainer:
         self.step += 1
         out = self.dist.mean({k: v.item() for k, v in losses.items()})
         out.update(grad_norm=grad_norm.item(), lr=self.optimizer.param_groups[0]["lr"])
+        if mined is not None:
+            out["mined_success"] = mined  # a running check of the model's samples
         return out
 
     def validate(self) -> dict[str, float]:
@@ -300,12 +339,15 @@ class Trainer:
             return
         meta = {"train_config": asdict(self.config), "data_fingerprint": self.fingerprint,
                 "step": self.step, "val_history": self.history}
+        if self.initialised_from is not None:
+            meta["initialised_from"] = self.initialised_from
         if self.threshold is not None:
             meta["energy_threshold"] = self.threshold
         save_checkpoint(self.out / "model.pt", self.model, extra=meta)
         save_checkpoint(self.out / "last.pt", self.model, extra={
             **meta, "optimizer": self.optimizer.state_dict(),
-            "scheduler": self.scheduler.state_dict()})
+            "scheduler": self.scheduler.state_dict(),
+            **({"mined": self.miner.state_dict()} if self.miner is not None else {})})
         (self.out / "history.json").write_text(json.dumps(self.history, indent=1))
 
     def _restore(self, payload: dict) -> None:
@@ -317,6 +359,9 @@ class Trainer:
         self.scheduler.load_state_dict(payload["scheduler"])
         self.step = int(payload["step"])
         self.history = list(payload.get("val_history", []))
+        self.initialised_from = payload.get("initialised_from")
+        if self.miner is not None:
+            self.miner.load_state_dict(payload.get("mined", {}))
 
 
 def calibrate_threshold(model: GraspEnergyModel, dataset: GraspDataset, *, max_objects: int = 16,

@@ -51,13 +51,21 @@ class FourierTime(nn.Module):
 
 class FeatureMLP(nn.Module):
     """DeepSDF-style MLP over ``[latent ‖ embed(position) + embed(time) ‖ position]`` with the
-    input concatenated back halfway; SiLU keeps the energy smooth for Langevin steps."""
+    input concatenated back in before layer ``mlp_layers // 2``; SiLU keeps the energy smooth for
+    Langevin steps.
+
+    The layers that read the input are applied column block by column block (latent, then the
+    rest), which is the same linear map without the concatenations. That lets one call read
+    ``C`` latent contexts at the same points (part-guided sampling reads P and P_t): the
+    position and time columns are computed once and broadcast over the contexts.
+    """
 
     def __init__(self, latent_dim: int, c: ModelConfig) -> None:
         super().__init__()
         e = c.mlp_hidden // 2
         self.time = nn.Sequential(FourierTime(c.time_features), nn.Linear(c.time_features, e), nn.SiLU())
         self.pos = nn.Sequential(nn.Linear(3, e), nn.SiLU())
+        self.latent_dim = latent_dim
         d_in = latent_dim + e + 3
         self.skip_at = c.mlp_layers // 2
         layers = []
@@ -68,12 +76,31 @@ class FeatureMLP(nn.Module):
         self.out = nn.Linear(c.mlp_hidden, c.point_features)
 
     def forward(self, latent: torch.Tensor, coords: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-        x0 = torch.cat([latent, self.pos(coords) + self.time(k), coords], dim=-1)
-        x = x0
-        for i, layer in enumerate(self.layers):
-            if i == self.skip_at and i > 0:
-                x = torch.cat([x, x0], dim=-1)
-            x = nn.functional.silu(layer(x))
+        """``latent (C·B, M, L)`` read at ``coords (B, M, 3)`` (network units), with one time
+        ``k (B, G)`` per run of ``M / G`` consecutive points (a grasp's query points) →
+        ``(C·B, M, point_features)``."""
+        b, m, _ = coords.shape
+        contexts = latent.shape[0] // b
+        g = k.shape[1]
+        embed = self.pos(coords).view(b, g, m // g, -1) + self.time(k).unsqueeze(2)
+        rest = torch.cat([embed.view(b, m, -1), coords], dim=-1)  # the columns contexts share
+        lat_cols = slice(0, self.latent_dim)
+        rest_cols = slice(self.latent_dim, None)
+
+        def read_input(layer: nn.Linear, offset: int) -> torch.Tensor:
+            w = layer.weight[:, offset:]
+            per_context = nn.functional.linear(latent, w[:, lat_cols])
+            shared = nn.functional.linear(rest, w[:, rest_cols], layer.bias)
+            return (per_context.view(contexts, b, m, -1) + shared).view(contexts * b, m, -1)
+
+        x = nn.functional.silu(read_input(self.layers[0], 0))
+        for i, layer in enumerate(self.layers[1:], start=1):
+            if i == self.skip_at:
+                h = layer.weight.shape[0]
+                y = read_input(layer, h) + nn.functional.linear(x, layer.weight[:, :h])
+            else:
+                y = layer(x)
+            x = nn.functional.silu(y)
         return self.out(x)
 
 
@@ -137,32 +164,50 @@ class GraspEnergyModel(nn.Module):
     # --- per-point features -----------------------------------------------------------
 
     def point_features(self, latent: ShapeLatent, points: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-        """MLP outputs ``(B, M, point_features)`` at points ``(B, M, 3)`` (m), times ``(B, M)``."""
-        coords = self.to_net(points, latent.center)
+        """MLP outputs ``(C·B, M, point_features)`` at points ``(B, M, 3)`` (m), with one time
+        ``k (B, G)`` per run of ``M / G`` consecutive points.
+
+        ``latent`` may hold ``C`` contexts per batch row (its batch ``C·B``, context-major): each
+        reads the same points, so they must share one frame centre (encode parts with the full
+        cloud's ``center``)."""
+        b, m = points.shape[:2]
+        rows = latent.features.shape[0]
+        if rows % b or m % k.shape[1] or k.shape[0] != b:
+            raise ValueError(f"point_features: latent batch {rows}, points {tuple(points.shape)} "
+                             f"and times {tuple(k.shape)} do not match")
+        contexts = rows // b
+        center = latent.center[:b]
+        if contexts > 1 and not torch.equal(latent.center, center.repeat(contexts, 1)):
+            raise ValueError("point_features: contexts read at the same points must share one "
+                             "frame centre")
+        coords = self.to_net(points, center)
+        reads = coords.repeat(contexts, 1, 1) if contexts > 1 else coords
         if latent.features.ndim == 5:
-            lat = sample_planes(latent.features, coords, double_backward=self.training)
+            lat = sample_planes(latent.features, reads, double_backward=self.training)
         else:
-            lat = global_invariants(latent.features, coords)
+            lat = global_invariants(latent.features, reads)
         return self.mlp(lat, coords, k)
 
     def sdf(self, latent: ShapeLatent, points: torch.Tensor) -> torch.Tensor:
         """Predicted signed distance ``(B, M)`` (m), read at the smallest noise level."""
-        k = points.new_zeros(points.shape[:2])
+        k = points.new_zeros(points.shape[:2])  # one time per point
         return self.point_features(latent, points, k)[..., 0] * self.config.sdf_clip
 
     # --- energy -------------------------------------------------------------------------
 
     def energy_at(self, latent: ShapeLatent, centers: torch.Tensor, rotations: torch.Tensor,
                   k: torch.Tensor) -> torch.Tensor:
-        """Energy ``(B, G)`` of grasps given by their grasp centres ``(B, G, 3)`` (m) and
-        rotations ``(B, G, 3, 3)`` at diffusion times ``k (B, G)``."""
+        """Energy ``(C·B, G)`` of grasps given by their grasp centres ``(B, G, 3)`` (m) and
+        rotations ``(B, G, 3, 3)`` at diffusion times ``k (B, G)``, in each of the ``C`` contexts
+        of ``latent`` (batch ``C·B``; usually ``C = 1``, see :meth:`point_features`)."""
         b, g = centers.shape[:2]
         q = self.config.n_points
         points = centers.unsqueeze(2) + torch.einsum("bgij,qj->bgqi", rotations, self.query_offsets)
-        kq = k.unsqueeze(-1).expand(b, g, q).reshape(b, g * q)
-        feats = self.point_features(latent, points.reshape(b, g * q, 3), kq)
-        e = self.head(feats.reshape(b, g, -1)).squeeze(-1)
-        return e / sigma(k) if self.config.energy_scaling == "sigma" else e
+        feats = self.point_features(latent, points.reshape(b, g * q, 3), k)
+        e = self.head(feats.reshape(feats.shape[0], g, -1)).squeeze(-1)
+        if self.config.energy_scaling == "sigma":
+            e = e / sigma(k).repeat(e.shape[0] // b, 1)
+        return e
 
     def energy(self, latent: ShapeLatent, poses: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         """Energy ``(B, G)`` of gripper poses ``(B, G, 4, 4)`` (object frame, m)."""

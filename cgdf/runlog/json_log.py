@@ -10,13 +10,14 @@ from pathlib import Path
 
 class JsonMcapLog:
     """``log(topic, step, record)`` appends one JSON message; ``close()`` writes the index.
-    Chunks are small so a killed run keeps almost everything it logged."""
+    Chunks are small (8 KB, some 25 training steps) and reach the disk as soon as they close,
+    so a killed run, or a reader of a running one, sees all but the last few steps."""
 
     def __init__(self, path: str | Path, metadata: dict | None = None) -> None:
         from mcap.writer import CompressionType, Writer
 
         self._file = open(path, "wb")
-        self._writer = Writer(self._file, chunk_size=64 * 1024, compression=CompressionType.ZSTD)
+        self._writer = Writer(self._file, chunk_size=8 * 1024, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="cgdf")
         self._schema = self._writer.register_schema(
             name="cgdf.Record", encoding="jsonschema", data=json.dumps({"type": "object"}).encode())
@@ -31,6 +32,7 @@ class JsonMcapLog:
         now = time.time_ns()
         self._writer.add_message(self._channels[topic], log_time=int(step), publish_time=now,
                                  data=json.dumps({"step": int(step), **record}).encode())
+        self._file.flush()  # a no-op until the writer closes a chunk
 
     def close(self) -> None:
         if self._file.closed:
@@ -39,12 +41,14 @@ class JsonMcapLog:
         self._file.close()
 
 
-def read_json_log(path: str | Path) -> dict[str, list[dict]]:
-    """Every record by topic, in log order."""
-    from mcap.reader import make_reader
+def read_json_log(path: str | Path, problems: list[str] | None = None) -> dict[str, list[dict]]:
+    """Every record by topic, in log order. A log still being written, or cut short by a killed
+    run, has no index: its complete records are read in file order, and what was wrong is
+    appended to ``problems``."""
+    from cgdf.runlog.mcap_log import read_messages
 
+    messages, _ = read_messages(path, problems if problems is not None else [])
     out: dict[str, list[dict]] = {}
-    with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=True):
-            out.setdefault(channel.topic, []).append(json.loads(message.data))
+    for topic, data in messages:
+        out.setdefault(topic, []).append(json.loads(data))
     return out

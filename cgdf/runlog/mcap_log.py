@@ -255,7 +255,7 @@ def read_run(path: str | os.PathLike) -> RunLog:
     if magic != b"\x89MCAP0\r\n":
         raise RunLogError(f"{path}: not an MCAP file")
     problems: list[str] = []
-    messages, indexed = _messages(path, problems)
+    messages, indexed = read_messages(path, problems)
     run = None
     steps, final = [], None
     for topic, data in messages:
@@ -290,7 +290,7 @@ def read_run(path: str | os.PathLike) -> RunLog:
                   final, (final or {}).get("summary"), indexed and final is not None, problems)
 
 
-def _messages(path: Path, problems: list[str]):
+def read_messages(path: str | os.PathLike, problems: list[str]):
     """``(topic, data)`` in log-time order; the index when present, else the records in file
     order up to the first damaged one."""
     from mcap.exceptions import McapError

@@ -7,7 +7,8 @@ only in the energy that steers them:
 
 - ``none``  (unconstrained): ``E(H, k | P)``.
 - ``part``  (part-guided): ``max(E(H, k | P), E(H, k | P_t))``, the gradient flowing through the
-  larger branch; both contexts go through one batched forward, and the encoder runs once per run
+  larger branch; both contexts are read in one forward that computes everything but the
+  latent features once (the query points, their embeddings), and the encoder runs once per run
   for P and once per region.
 - ``naive``: ``E(H, k | P_t)`` alone, then only grasps with ``e′ < δ`` and ``e″ < δ`` are kept.
 
@@ -133,8 +134,7 @@ class _GuidedEnergy:
         if self.parts is None:
             e = self.model.energy_at(self.full, c, r, k)
             return e, torch.full_like(e, float("nan"))
-        e = self.model.energy_at(self.both_latent, torch.cat([c, c]), torch.cat([r, r]),
-                                 torch.cat([k, k]))
+        e = self.model.energy_at(self.both_latent, c, r, k)  # both contexts at the same points
         return e[: len(c)], e[len(c):]
 
     def both(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):

@@ -12,7 +12,7 @@ import torch
 from cgdf import kin
 from cgdf.diffusion.score import (K_MIN, denoising_loss, draw_noise, energy_and_score, hat,
                                   k_of_sigma, random_rotations, sigma, so3_exp)
-from cgdf.model import GraspEnergyModel, preset
+from cgdf.model import GraspEnergyModel, ShapeLatent, preset
 from cgdf.model.planes import sample_planes
 from cgdf.model.vn import VNLeakyReLU, VNLinear, VNResnetBlock
 from tests.model.conftest import TINY
@@ -131,6 +131,45 @@ def test_score_is_the_tangent_gradient_of_the_energy():
         numeric.append(((plus - minus) / (2 * h)).item())
     assert np.allclose(grad[0, 0].numpy(), numeric, rtol=1e-4, atol=1e-7)
 
+
+
+@pytest.mark.parametrize("arch", ["cgdf", "se3diff"])
+@pytest.mark.parametrize("training", [False, True])
+def test_contexts_read_in_one_call_match_separate_calls(arch, training):
+    """A latent holding two contexts per grasp batch (part-guided sampling's P and P_t) gives
+    each context's energy and score exactly as a call with that context alone."""
+    torch.manual_seed(0)
+    model = GraspEnergyModel.from_config(replace(TINY, arch=arch)).double().train(training)
+    cloud = _cloud(b=2).double()
+    full = model.encode(cloud)
+    part = model.encode(cloud[:, :60], full.center)
+    both = ShapeLatent(torch.cat([full.features, part.features]),
+                       torch.cat([full.center, part.center]))
+    c = 0.1 * torch.randn(2, 4, 3, dtype=torch.float64)
+    r = random_rotations((2, 4), torch.Generator().manual_seed(1)).double()
+    k = torch.rand(2, 4, dtype=torch.float64)
+    e_both, g_both = energy_and_score(model, both, c, r, k)
+    e_full, g_full = energy_and_score(model, full, c, r, k)
+    e_part, g_part = energy_and_score(model, part, c, r, k)
+    assert e_both.shape == (4, 4)
+    assert torch.allclose(e_both, torch.cat([e_full, e_part]), atol=1e-12)
+    # The score of the stacked sum is the sum of the contexts' scores.
+    assert torch.allclose(g_both, g_full + g_part, atol=1e-10)
+    assert not torch.allclose(e_full, e_part)  # the two contexts really differ
+
+
+def test_contexts_in_different_frames_are_refused():
+    model = GraspEnergyModel.from_config(TINY)
+    cloud = _cloud(b=1)
+    full = model.encode(cloud)
+    own_frame = model.encode(cloud[:, :60])  # centred on the part, not the object
+    both = ShapeLatent(torch.cat([full.features, own_frame.features]),
+                       torch.cat([full.center, own_frame.center]))
+    poses = torch.eye(4).repeat(1, 3, 1, 1)
+    with pytest.raises(ValueError, match="share one frame centre"):
+        model.energy(both, poses, torch.full((1, 3), 0.3))
+    with pytest.raises(ValueError, match="do not match"):
+        model.energy(both, torch.eye(4).repeat(3, 3, 1, 1), torch.full((3, 3), 0.3))
 
 def test_so3_exp_matches_the_kinematics_core():
     w = torch.tensor([[0.3, -1.2, 0.5], [1e-6, 0.0, 2e-6], [0.0, 0.0, 0.0]], dtype=torch.float64)

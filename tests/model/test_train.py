@@ -220,3 +220,101 @@ def test_train_command_reports_bad_input(tmp_path, capsys):
     bad.write_bytes(b"\x00" * 10)
     assert main(["model-quality", str(bad), "--data", str(tmp_path)]) == 2
     assert "not a readable checkpoint" in capsys.readouterr().err
+
+
+MINING = replace(QUICK, negatives_per_object=6, mined_negatives=4, mine_every=2, mine_grasps=6,
+                 mine_steps=3, mine_fit_steps=2)
+
+
+def test_mining_resumes_exactly_and_logs_the_sample_success(tiny_data, tmp_path):
+    straight = Trainer(tiny_data, tmp_path / "straight", TINY, MINING)
+    straight.run(progress=False)
+    assert straight.miner.pools  # a random tiny model's samples fail
+    stopped = Trainer(tiny_data, tmp_path / "stopped", TINY, MINING)
+    stopped.run(progress=False, until=3)
+    stopped.close()
+    resumed = Trainer(tiny_data, tmp_path / "stopped", TINY, MINING, resume=True)
+    assert resumed.miner.pools.keys() == stopped.miner.pools.keys()
+    resumed.run(progress=False)
+    a, b = _state(tmp_path / "straight" / "model.pt"), _state(tmp_path / "stopped" / "model.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    logged = read_json_log(tmp_path / "straight" / "train.mcap")["/train"]
+    rounds = [r for r in logged if "mined_success" in r]
+    assert len(rounds) == 2  # steps 0 and 2
+    assert all(0.0 <= r["mined_success"] <= 1.0 for r in rounds)
+
+
+def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
+    """The pool is checked here another way: sampling again on the rotated cloud and checking
+    against the rotated mesh must find exactly the pooled failures, turned back."""
+    import numpy as np
+
+    from cgdf import kin
+    from cgdf.data.grasp_file import read_grasp_file
+    from cgdf.eval.grasp_checks import check_grasps
+    from cgdf.sampling.sampler import sample
+
+    trainer = Trainer(tiny_data, tmp_path, TINY, MINING)
+    trainer.close()  # only its model, data and miner are used
+    miner = trainer.miner
+    item = trainer.train_set[0]
+    rotation = item["rotation"].double().numpy()
+    assert not np.allclose(rotation, np.eye(3))  # augmentation is on
+    miner.mine(trainer.model, [item], step=7)
+    result = sample(trainer.model, item["points"].numpy(), None, miner.round_config(7, 0),
+                    threshold=0.0)
+    mesh = read_grasp_file(tiny_data / "grasps" / f"{trainer.train_set.names[0]}.h5").mesh
+    turned = kin.Mesh(mesh.vertices @ rotation.T, mesh.faces)
+    ok = check_grasps(turned, result.poses[0]).success
+    lift = np.eye(4)
+    lift[:3, :3] = rotation
+    assert np.allclose(miner.pools[0], lift.T @ result.poses[0][~ok], atol=1e-5)
+
+    # fill: the first mined_negatives of the item's negatives become pool draws, in its frame.
+    before = item["negatives"].clone()
+    miner.fill([item], step=7)
+    filled = item["negatives"].double().numpy()
+    n = MINING.mined_negatives
+    back = lift.T @ filled[:n]
+    assert all(np.abs(miner.pools[0] - b).max(axis=(1, 2)).min() < 1e-5 for b in back)
+    assert torch.equal(item["negatives"][n:], before[n:])
+
+
+def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
+    from cgdf.cli import main
+
+    Trainer(tiny_data, tmp_path / "base", TINY, replace(QUICK, steps=2)).run(progress=False)
+    tuned = Trainer(tiny_data, tmp_path / "tuned", replace(TINY, mlp_hidden=8),
+                    replace(QUICK, steps=1), init=tmp_path / "base" / "model.pt")
+    assert tuned.model.config == TINY  # the checkpoint's config, not the one passed
+    base = _state(tmp_path / "base" / "model.pt")
+    assert all(torch.equal(base[k], v) for k, v in tuned.model.state_dict().items())
+    tuned.run(progress=False)
+    assert read_checkpoint(tmp_path / "tuned" / "model.pt")["initialised_from"]["step"] == 2
+    assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
+                 "--init", str(tmp_path / "base" / "model.pt"), "--arch", "se3diff"]) == 2
+    assert "drop --arch" in capsys.readouterr().err
+
+
+def test_bad_mining_configs_are_rejected():
+    with pytest.raises(ValueError, match="cannot exceed negatives_per_object"):
+        TrainConfig(negatives_per_object=4, mined_negatives=5)
+    with pytest.raises(ValueError, match="needs negative_weight > 0"):
+        TrainConfig(mined_negatives=4, negative_weight=0.0)
+    with pytest.raises(ValueError, match="TrainConfig.mine_every must be positive"):
+        TrainConfig(mined_negatives=4, mine_every=0)
+
+
+def test_a_training_log_reads_back_while_still_open(tmp_path):
+    from cgdf.runlog.json_log import JsonMcapLog
+
+    log = JsonMcapLog(tmp_path / "train.mcap", metadata={"note": "open"})
+    for step in range(200):
+        log.log("/train", step, {"total": 1.0 / (step + 1), "lr": 1e-3})
+    problems: list[str] = []
+    records = read_json_log(tmp_path / "train.mcap", problems)["/train"]
+    assert len(records) >= 150  # all but the chunk still being filled
+    assert [r["step"] for r in records] == list(range(len(records)))
+    assert problems and "no index" in problems[0]
+    log.close()
+    assert len(read_json_log(tmp_path / "train.mcap")["/train"]) == 200

@@ -1,0 +1,106 @@
+"""Negatives mined from the model's own samples.
+
+Denoising alone leaves the small model's energy lowest at grasps that fail (tilted against the
+surface normals, colliding, or closing on air): its samples reach lower energies than the dataset's
+grasps even on training objects. Every few steps the trainer samples a handful of grasps on the
+step's objects with a short Langevin schedule, checks them against the exact mesh, and keeps the
+failures; the energy contrast then pushes those above the good grasps. The pool is the latest
+round's failures per object, stored in the object's own frame so that any later augmentation
+rotation can be applied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cgdf.data.grasp_file import read_grasp_file
+from cgdf.data.torch_dataset import GraspDataset
+from cgdf.diffusion.langevin import LangevinSchedule
+from cgdf.eval.grasp_checks import check_grasps
+from cgdf.model import GraspEnergyModel
+
+
+@dataclass(frozen=True)
+class MiningSettings:
+    per_object: int
+    """Of an item's hard negatives, how many are replaced by mined failures."""
+    grasps: int = 32
+    """Grasps sampled per object and round."""
+    steps: int = 35
+    fit_steps: int = 25
+    seed: int = 0
+
+
+class NegativeMiner:
+    """Pools of failed samples per training object (index into ``dataset``)."""
+
+    def __init__(self, dataset: GraspDataset, settings: MiningSettings, gripper: str) -> None:
+        self.dataset, self.settings, self.gripper = dataset, settings, gripper
+        self.pools: dict[int, np.ndarray] = {}  # (F, 4, 4) failures, object frame
+        self._meshes: dict = {}
+
+    def mine(self, model: GraspEnergyModel, items: list[dict], step: int) -> float:
+        """Samples on each item's cloud and replaces its object's pool with the failures;
+        returns the share of samples that succeeded (antipodal, collision-free). Leaves the
+        model in ``eval()`` mode."""
+        from cgdf.sampling.sampler import sample
+
+        successes = []
+        for item in items:
+            index = int(item["index"])
+            result = sample(model, item["points"].cpu().numpy(), None,
+                            self.round_config(step, index), threshold=0.0)
+            poses = _lift(item["rotation"]).T @ result.poses[0]  # item frame → object frame
+            ok = check_grasps(self._mesh(index), poses, gripper=self.gripper).success
+            successes.append(ok.mean())
+            if not ok.all():
+                self.pools[index] = poses[~ok]
+        return float(np.mean(successes))
+
+    def round_config(self, step: int, index: int):
+        """The sampler settings of one object's mining round (seeded by step and object)."""
+        from cgdf.sampling.sampler import SamplerConfig
+
+        s = self.settings
+        return SamplerConfig(n_grasps=s.grasps, guidance="none",
+                             schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps),
+                             seed=s.seed * 1_000_003 + step * 4099 + index)
+
+    def fill(self, items: list[dict], step: int) -> None:
+        """Replaces the first ``per_object`` negatives of each item whose object has a pool by
+        draws from it, turned into the item's frame."""
+        for item in items:
+            index = int(item["index"])
+            pool = self.pools.get(index)
+            if pool is None or "negatives" not in item:
+                continue
+            rng = np.random.default_rng([self.settings.seed, step, index])
+            n = min(self.settings.per_object, len(item["negatives"]))
+            draws = _lift(item["rotation"]) @ pool[rng.integers(len(pool), size=n)]
+            negatives = item["negatives"].clone()
+            negatives[:n] = torch.as_tensor(draws, dtype=negatives.dtype)
+            item["negatives"] = negatives
+
+    def state_dict(self) -> dict:
+        return {str(i): torch.as_tensor(p) for i, p in sorted(self.pools.items())}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.pools = {int(i): p.cpu().numpy() for i, p in state.items()}
+
+    def _mesh(self, index: int):
+        if index not in self._meshes:
+            name = self.dataset.names[index]
+            f = read_grasp_file(self.dataset.root / "grasps" / f"{name}.h5")
+            if f.mesh is None:
+                raise ValueError(f"{name}: no mesh to check mined grasps against")
+            self._meshes[index] = f.mesh.to_kin()
+        return self._meshes[index]
+
+
+def _lift(rotation: torch.Tensor) -> np.ndarray:
+    lift = np.eye(4)
+    lift[:3, :3] = rotation.cpu().numpy()
+    return lift
