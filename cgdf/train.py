@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from cgdf.checkpoint import data_fingerprint, read_checkpoint, save_checkpoint
+from cgdf.checkpoint import data_fingerprint, load_model, read_checkpoint, save_checkpoint
 from cgdf.config_checks import check_numbers
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
@@ -150,10 +150,10 @@ class Trainer:
         payload = None
         start = None  # weights to start from (``init``), when not resuming
         if init is not None and not resume:
-            start = read_checkpoint(init, self.device)
-            model_config = ModelConfig.from_dict(start["model_config"])
-            self.initialised_from = {"path": str(init), "step": int(start.get("step", 0)),
-                                     "data_fingerprint": start.get("data_fingerprint")}
+            start, meta = load_model(init, self.device)  # validated against its own config
+            model_config = start.config
+            self.initialised_from = {"path": str(init), "step": int(meta.get("step", 0)),
+                                     "data_fingerprint": meta.get("data_fingerprint")}
         if resume:
             payload = read_checkpoint(self.out / "last.pt", self.device)
             model_config = ModelConfig.from_dict(payload["model_config"])
@@ -167,7 +167,7 @@ class Trainer:
             torch.manual_seed(config.seed)  # the same initial weights for the same seed
             self.model = GraspEnergyModel.from_config(model_config).to(self.device)
         if start is not None:
-            self.model.load_state_dict(start["model"])
+            self.model.load_state_dict(start.state_dict())
         self.train_set = GraspDataset(data, "train", config=config.sample_config(), seed=config.seed)
         self.val_set = _maybe_dataset(data, "val", config)
         self.fingerprint = data_fingerprint(data, self.train_set.names)

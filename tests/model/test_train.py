@@ -294,6 +294,11 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
                  "--init", str(tmp_path / "base" / "model.pt"), "--arch", "se3diff"]) == 2
     assert "drop --arch" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "y"),
+                 "--init", str(bad)]) == 2
+    assert "not a readable checkpoint" in capsys.readouterr().err
 
 
 def test_bad_mining_configs_are_rejected():
