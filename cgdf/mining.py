@@ -43,9 +43,9 @@ class NegativeMiner:
         self._meshes: dict = {}
 
     def mine(self, model: GraspEnergyModel, items: list[dict], step: int) -> float:
-        """Samples on each item's cloud and replaces its object's pool with the failures;
-        returns the share of samples that succeeded (antipodal, collision-free). Leaves the
-        model in ``eval()`` mode."""
+        """Samples on each item's cloud and replaces its object's pool with the failures (a
+        round without failures keeps the old pool); returns the share of samples that succeeded
+        (antipodal, collision-free). Leaves the model in ``eval()`` mode."""
         from cgdf.sampling.sampler import sample
 
         successes = []
