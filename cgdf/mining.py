@@ -17,10 +17,11 @@ import numpy as np
 import torch
 
 from cgdf.data.grasp_file import read_grasp_file
-from cgdf.data.torch_dataset import GraspDataset
+from cgdf.data.torch_dataset import GraspDataset, rotation_lift
 from cgdf.diffusion.langevin import LangevinSchedule
 from cgdf.eval.grasp_checks import check_grasps
 from cgdf.model import GraspEnergyModel
+from cgdf.sampling.sampler import SamplerConfig, sample
 
 
 @dataclass(frozen=True)
@@ -46,14 +47,13 @@ class NegativeMiner:
         """Samples on each item's cloud and replaces its object's pool with the failures (a
         round without failures keeps the old pool); returns the share of samples that succeeded
         (antipodal, collision-free). Leaves the model in ``eval()`` mode."""
-        from cgdf.sampling.sampler import sample
-
         successes = []
         for item in items:
             index = int(item["index"])
             result = sample(model, item["points"].cpu().numpy(), None,
                             self.round_config(step, index), threshold=0.0)
-            poses = _lift(item["rotation"]).T @ result.poses[0]  # item frame → object frame
+            lift = rotation_lift(item["rotation"].cpu())
+            poses = lift.T @ result.poses[0]  # item frame → object frame
             ok = check_grasps(self._mesh(index), poses, gripper=self.gripper).success
             successes.append(ok.mean())
             if not ok.all():
@@ -62,8 +62,6 @@ class NegativeMiner:
 
     def round_config(self, step: int, index: int):
         """The sampler settings of one object's mining round (seeded by step and object)."""
-        from cgdf.sampling.sampler import SamplerConfig
-
         s = self.settings
         return SamplerConfig(n_grasps=s.grasps, guidance="none",
                              schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps),
@@ -79,7 +77,8 @@ class NegativeMiner:
                 continue
             rng = np.random.default_rng([self.settings.seed, step, index])
             n = min(self.settings.per_object, len(item["negatives"]))
-            draws = _lift(item["rotation"]) @ pool[rng.integers(len(pool), size=n)]
+            lift = rotation_lift(item["rotation"].cpu())
+            draws = lift @ pool[rng.integers(len(pool), size=n)]
             negatives = item["negatives"].clone()
             negatives[:n] = torch.as_tensor(draws, dtype=negatives.dtype)
             item["negatives"] = negatives
@@ -99,8 +98,3 @@ class NegativeMiner:
             self._meshes[index] = f.mesh.to_kin()
         return self._meshes[index]
 
-
-def _lift(rotation: torch.Tensor) -> np.ndarray:
-    lift = np.eye(4)
-    lift[:3, :3] = rotation.cpu().numpy()
-    return lift

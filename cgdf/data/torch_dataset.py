@@ -154,6 +154,14 @@ def hard_negatives(mesh, grasps: np.ndarray, n: int, rng: np.random.Generator, *
     return pool[np.arange(n) % len(pool)]
 
 
+def rotation_lift(rotation) -> np.ndarray:
+    """The ``(4, 4)`` transform of an item's augmentation ``rotation (3, 3)``: grasps in the
+    object frame map to the item's frame as ``lift @ H`` (and back as ``lift.T @ H``)."""
+    lift = np.eye(4)
+    lift[:3, :3] = np.asarray(rotation, dtype=np.float64)
+    return lift
+
+
 class GraspDataset(Dataset):
     """Items for training, one object each.
 
@@ -206,8 +214,7 @@ class GraspDataset(Dataset):
         negatives = (pools.negatives[rng.choice(len(pools.negatives), c.n_negatives)]
                      if c.n_negatives else None)
         rotation = random_rotations(1, rng)[0] if self.augment else np.eye(3)
-        lift = np.eye(4)
-        lift[:3, :3] = rotation
+        lift = rotation_lift(rotation)
         as_t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
         item = {
             "points": as_t(points @ rotation.T),

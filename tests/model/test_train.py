@@ -251,6 +251,7 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
 
     from cgdf import kin
     from cgdf.data.grasp_file import read_grasp_file
+    from cgdf.data.torch_dataset import rotation_lift
     from cgdf.eval.grasp_checks import check_grasps
     from cgdf.sampling.sampler import sample
 
@@ -266,8 +267,7 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     mesh = read_grasp_file(tiny_data / "grasps" / f"{trainer.train_set.names[0]}.h5").mesh
     turned = kin.Mesh(mesh.vertices @ rotation.T, mesh.faces)
     ok = check_grasps(turned, result.poses[0]).success
-    lift = np.eye(4)
-    lift[:3, :3] = rotation
+    lift = rotation_lift(rotation)
     assert np.allclose(miner.pools[0], lift.T @ result.poses[0][~ok], atol=1e-5)
 
     # fill: the first mined_negatives of the item's negatives become pool draws, in its frame.
