@@ -291,6 +291,14 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     assert all(torch.equal(base[k], v) for k, v in tuned.model.state_dict().items())
     tuned.run(progress=False)
     assert read_checkpoint(tmp_path / "tuned" / "model.pt")["initialised_from"]["step"] == 2
+    assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "cli"), "--steps", "1",
+                 "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
+                 "--init", str(tmp_path / "base" / "model.pt"), "--mined-negatives", "3",
+                 "--mine-every", "7"]) == 0
+    cli = read_checkpoint(tmp_path / "cli" / "last.pt")
+    assert (cli["train_config"]["mined_negatives"], cli["train_config"]["mine_every"]) == (3, 7)
+    assert cli["initialised_from"]["step"] == 2 and cli["mined"]  # step 0 mined
+    capsys.readouterr()
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
                  "--init", str(tmp_path / "base" / "model.pt"), "--arch", "se3diff"]) == 2
     assert "drop --arch" in capsys.readouterr().err
