@@ -184,11 +184,17 @@ def _add_train(sub) -> None:
                        help="weight of the auxiliary SDF loss (default 1.0)")
     train.add_argument("--negative-weight", type=float, default=None,
                        help="weight of the hard-negative energy contrast (default 0.2; 0: off)")
+    train.add_argument("--negatives", type=int, default=None,
+                       help="hard negatives per object and step (default 16)")
     train.add_argument("--mined-negatives", type=int, default=None,
-                       help="of each object's 16 hard negatives, how many are the model's own "
-                            "failed samples (default 0: off)")
+                       help="of each object's hard negatives, how many are the model's own "
+                            "failed samples; the rest stay geometric near misses (default 0: "
+                            "off)")
     train.add_argument("--mine-every", type=int, default=None,
                        help="steps between mining rounds (default 4)")
+    train.add_argument("--mined-colliding", type=float, default=None,
+                       help="share of the mined negatives drawn from failures that collide "
+                            "(default 0: like any failure)")
     train.add_argument("--energy-scaling", default=None, choices=("none", "sigma"),
                        help="raw energy (default, SE3DiF) or divided by σ(k)")
     train.add_argument("--noise-draw", default=None, choices=("uniform_k", "log_sigma"),
@@ -225,7 +231,8 @@ def _train(args: argparse.Namespace) -> int:
         "grasps_per_object": args.grasps_per_object, "seed": args.seed,
         "sdf_weight": args.sdf_weight, "negative_weight": args.negative_weight,
         "noise_draw": args.noise_draw, "score_weighting": args.score_weighting,
-        "mined_negatives": args.mined_negatives, "mine_every": args.mine_every,
+        "negatives_per_object": args.negatives, "mined_negatives": args.mined_negatives,
+        "mine_every": args.mine_every, "mined_colliding": args.mined_colliding,
     }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
     model_flags = [f"--{n.replace('_', '-')}" for n in ("arch", "config", "energy_scaling")

@@ -33,6 +33,10 @@ class MiningSettings:
     steps: int = 35
     fit_steps: int = 25
     seed: int = 0
+    colliding_share: float = 0.0
+    """Of the ``per_object`` draws, this share comes from the pool's colliding failures (when
+    it has any; the rest are drawn from the whole pool): a dual-arm pair fails when either arm
+    collides, so collisions may deserve more weight than their share among the failures."""
 
 
 class NegativeMiner:
@@ -41,24 +45,30 @@ class NegativeMiner:
     def __init__(self, dataset: GraspDataset, settings: MiningSettings, gripper: str) -> None:
         self.dataset, self.settings, self.gripper = dataset, settings, gripper
         self.pools: dict[int, np.ndarray] = {}  # (F, 4, 4) failures, object frame
+        self.colliding: dict[int, np.ndarray] = {}  # (F,) which of them collide
         self._meshes: dict = {}
 
-    def mine(self, model: GraspEnergyModel, items: list[dict], step: int) -> float:
+    def mine(self, model: GraspEnergyModel, items: list[dict], step: int) -> dict[str, float]:
         """Samples on each item's cloud and replaces its object's pool with the failures (a
-        round without failures keeps the old pool); returns the share of samples that succeeded
-        (antipodal, collision-free). Leaves the model in ``eval()`` mode."""
-        successes = []
+        round without failures keeps the old pool); returns the shares of samples that
+        succeeded (antipodal, collision-free) and that collided, as ``mined_success`` and
+        ``mined_colliding``. Leaves the model in ``eval()`` mode."""
+        success, colliding = [], []
         for item in items:
             index = int(item["index"])
             result = sample(model, item["points"].cpu().numpy(), None,
                             self.round_config(step, index), threshold=0.0)
             lift = rotation_lift(item["rotation"].cpu())
             poses = lift.T @ result.poses[0]  # item frame → object frame
-            ok = check_grasps(self._mesh(index), poses, gripper=self.gripper).success
-            successes.append(ok.mean())
+            check = check_grasps(self._mesh(index), poses, gripper=self.gripper)
+            ok = check.success
+            success.append(ok.mean())
+            colliding.append(check.collision.mean())
             if not ok.all():
                 self.pools[index] = poses[~ok]
-        return float(np.mean(successes))
+                self.colliding[index] = check.collision[~ok]
+        return {"mined_success": float(np.mean(success)),
+                "mined_colliding": float(np.mean(colliding))}
 
     def round_config(self, step: int, index: int):
         """The sampler settings of one object's mining round (seeded by step and object)."""
@@ -78,16 +88,32 @@ class NegativeMiner:
             rng = np.random.default_rng([self.settings.seed, step, index])
             n = min(self.settings.per_object, len(item["negatives"]))
             lift = rotation_lift(item["rotation"].cpu())
-            draws = lift @ pool[rng.integers(len(pool), size=n)]
+            draws = lift @ pool[self._draw(index, n, rng)]
             negatives = item["negatives"].clone()
             negatives[:n] = torch.as_tensor(draws, dtype=negatives.dtype)
             item["negatives"] = negatives
 
+    def _draw(self, index: int, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Indices into the object's pool: ``colliding_share`` of the ``n`` from its colliding
+        failures (if any), the rest from all of it."""
+        colliding = np.flatnonzero(self.colliding[index])
+        n_colliding = round(self.settings.colliding_share * n) if len(colliding) else 0
+        rest = rng.integers(len(self.pools[index]), size=n - n_colliding)
+        return np.concatenate([colliding[rng.integers(len(colliding), size=n_colliding)], rest])
+
     def state_dict(self) -> dict:
-        return {str(i): torch.as_tensor(p) for i, p in sorted(self.pools.items())}
+        def tensors(pools: dict) -> dict:
+            return {str(i): torch.as_tensor(p) for i, p in sorted(pools.items())}
+        return {"poses": tensors(self.pools), "colliding": tensors(self.colliding)}
 
     def load_state_dict(self, state: dict) -> None:
-        self.pools = {int(i): p.cpu().numpy() for i, p in state.items()}
+        """Restores :meth:`state_dict`'s pools; an empty dict means no pools yet."""
+        if state and set(state) != {"poses", "colliding"}:
+            raise ValueError(f"mined pools: expected 'poses' and 'colliding', got {sorted(state)}")
+        self.pools = {int(i): p.cpu().numpy() for i, p in state.get("poses", {}).items()}
+        self.colliding = {int(i): p.cpu().numpy() for i, p in state.get("colliding", {}).items()}
+        if self.pools.keys() != self.colliding.keys():
+            raise ValueError("mined pools: the poses and collision flags name different objects")
 
     def _mesh(self, index: int):
         if index not in self._meshes:

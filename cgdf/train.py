@@ -57,6 +57,9 @@ class TrainConfig:
     mine_steps: int = 35
     mine_fit_steps: int = 25
     """The mining sampler's schedule: a shorter one than sampling's 70 + 50."""
+    mined_colliding: float = 0.0
+    """Share of the mined negatives drawn from failures that collide (see
+    :class:`cgdf.mining.MiningSettings`); 0 = drawn like any failure."""
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 250
@@ -72,7 +75,10 @@ class TrainConfig:
         check_numbers(self, "TrainConfig.", skip=("noise_draw", "score_weighting"),
                       may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
                                    "negatives_per_object", "negative_weight",
-                                   "mined_negatives"))
+                                   "mined_negatives", "mined_colliding"))
+        if self.mined_colliding > 1:
+            raise ValueError(f"TrainConfig.mined_colliding is a share in [0, 1], got "
+                             f"{self.mined_colliding}")
         if self.mined_negatives > self.negatives_per_object:
             raise ValueError(f"TrainConfig.mined_negatives ({self.mined_negatives}) cannot exceed "
                              f"negatives_per_object ({self.negatives_per_object})")
@@ -175,7 +181,7 @@ class Trainer:
         if config.mined_negatives:
             self.miner = NegativeMiner(self.train_set, MiningSettings(
                 config.mined_negatives, config.mine_grasps, config.mine_steps,
-                config.mine_fit_steps, config.seed), model_config.gripper)
+                config.mine_fit_steps, config.seed, config.mined_colliding), model_config.gripper)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
                                            weight_decay=config.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
@@ -255,7 +261,7 @@ class Trainer:
         out = self.dist.mean({k: v.item() for k, v in losses.items()})
         out.update(grad_norm=grad_norm.item(), lr=self.optimizer.param_groups[0]["lr"])
         if mined is not None:
-            out["mined_success"] = mined  # a running check of the model's samples
+            out.update(mined)  # a running check of the model's samples
         return out
 
     def validate(self) -> dict[str, float]:

@@ -227,6 +227,8 @@ MINING = replace(QUICK, negatives_per_object=6, mined_negatives=4, mine_every=2,
 
 
 def test_mining_resumes_exactly_and_logs_the_sample_success(tiny_data, tmp_path):
+    import numpy as np
+
     straight = Trainer(tiny_data, tmp_path / "straight", TINY, MINING)
     straight.run(progress=False)
     assert straight.miner.pools  # a random tiny model's samples fail
@@ -235,13 +237,15 @@ def test_mining_resumes_exactly_and_logs_the_sample_success(tiny_data, tmp_path)
     stopped.close()
     resumed = Trainer(tiny_data, tmp_path / "stopped", TINY, MINING, resume=True)
     assert resumed.miner.pools.keys() == stopped.miner.pools.keys()
+    assert all(np.array_equal(resumed.miner.colliding[i], stopped.miner.colliding[i])
+               for i in stopped.miner.pools)
     resumed.run(progress=False)
     a, b = _state(tmp_path / "straight" / "model.pt"), _state(tmp_path / "stopped" / "model.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
     logged = read_json_log(tmp_path / "straight" / "train.mcap")["/train"]
     rounds = [r for r in logged if "mined_success" in r]
     assert len(rounds) == 2  # steps 0 and 2
-    assert all(0.0 <= r["mined_success"] <= 1.0 for r in rounds)
+    assert all(0.0 <= r["mined_success"] <= 1.0 - r["mined_colliding"] for r in rounds)
 
 
 def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
@@ -261,12 +265,14 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     item = trainer.train_set[0]
     rotation = item["rotation"].double().numpy()
     assert not np.allclose(rotation, np.eye(3))  # augmentation is on
-    miner.mine(trainer.model, [item], step=7)
+    shares = miner.mine(trainer.model, [item], step=7)
     result = sample(trainer.model, item["points"].numpy(), None, miner.round_config(7, 0),
                     threshold=0.0)
     mesh = read_grasp_file(tiny_data / "grasps" / f"{trainer.train_set.names[0]}.h5").mesh
     turned = kin.Mesh(mesh.vertices @ rotation.T, mesh.faces)
-    ok = check_grasps(turned, result.poses[0]).success
+    check = check_grasps(turned, result.poses[0])
+    ok = check.success
+    assert shares == {"mined_success": ok.mean(), "mined_colliding": check.collision.mean()}
     lift = rotation_lift(rotation)
     assert np.allclose(miner.pools[0], lift.T @ result.poses[0][~ok], atol=1e-5)
 
@@ -278,6 +284,19 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     back = lift.T @ filled[:n]
     assert all(np.abs(miner.pools[0] - b).max(axis=(1, 2)).min() < 1e-5 for b in back)
     assert torch.equal(item["negatives"][n:], before[n:])
+
+    # colliding_share = 1: every mined draw is one of the pool's colliding failures.
+    colliding = miner.pools[0][miner.colliding[0]]
+    assert np.array_equal(miner.colliding[0], check.collision[~ok])
+    assert 0 < len(colliding) < len(miner.pools[0])  # both kinds of failure, so the draw matters
+    miner.settings = replace(miner.settings, colliding_share=1.0)
+    miner.fill([item], step=8)
+    back = lift.T @ item["negatives"].double().numpy()[:n]
+    assert all(np.abs(colliding - b).max(axis=(1, 2)).min() < 1e-5 for b in back)
+    miner.colliding[0][:] = False  # none collide: draws come from the whole pool
+    miner.fill([item], step=9)
+    back = lift.T @ item["negatives"].double().numpy()[:n]
+    assert all(np.abs(miner.pools[0] - b).max(axis=(1, 2)).min() < 1e-5 for b in back)
 
 
 def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
@@ -293,10 +312,12 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     assert read_checkpoint(tmp_path / "tuned" / "model.pt")["initialised_from"]["step"] == 2
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "cli"), "--steps", "1",
                  "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
-                 "--init", str(tmp_path / "base" / "model.pt"), "--mined-negatives", "3",
-                 "--mine-every", "7"]) == 0
+                 "--init", str(tmp_path / "base" / "model.pt"), "--negatives", "5",
+                 "--mined-negatives", "3", "--mine-every", "7", "--mined-colliding", "0.5"]) == 0
     cli = read_checkpoint(tmp_path / "cli" / "last.pt")
-    assert (cli["train_config"]["mined_negatives"], cli["train_config"]["mine_every"]) == (3, 7)
+    c = cli["train_config"]
+    assert (c["negatives_per_object"], c["mined_negatives"], c["mine_every"],
+            c["mined_colliding"]) == (5, 3, 7, 0.5)
     assert cli["initialised_from"]["step"] == 2 and cli["mined"]  # step 0 mined
     capsys.readouterr()
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
@@ -316,6 +337,17 @@ def test_bad_mining_configs_are_rejected():
         TrainConfig(mined_negatives=4, negative_weight=0.0)
     with pytest.raises(ValueError, match="TrainConfig.mine_every must be positive"):
         TrainConfig(mined_negatives=4, mine_every=0)
+    with pytest.raises(ValueError, match="mined_colliding is a share"):
+        TrainConfig(mined_negatives=4, mined_colliding=1.5)
+
+
+def test_bad_mined_pools_are_rejected(tiny_data, tmp_path):
+    trainer = Trainer(tiny_data, tmp_path, TINY, MINING)
+    trainer.close()
+    with pytest.raises(ValueError, match="expected 'poses' and 'colliding'"):
+        trainer.miner.load_state_dict({"0": torch.zeros(1, 4, 4)})  # no collision flags
+    with pytest.raises(ValueError, match="name different objects"):
+        trainer.miner.load_state_dict({"poses": {"0": torch.zeros(1, 4, 4)}, "colliding": {}})
 
 
 def test_a_training_log_reads_back_while_still_open(tmp_path):
