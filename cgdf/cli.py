@@ -172,7 +172,7 @@ def _add_train(sub) -> None:
     train.add_argument("--init", metavar="CKPT",
                        help="start from this checkpoint's weights and model config (a fresh "
                             "optimiser and schedule: fine-tuning); not with --arch, --config "
-                            "or --energy-scaling; --resume continues from OUT/last.pt instead)")
+                            "or --energy-scaling; --resume continues from OUT/last.pt instead")
     train.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1, ...)")
     train.add_argument("--steps", type=int, default=None, help="total optimiser steps")
     train.add_argument("--max-minutes", type=float, default=0.0,
