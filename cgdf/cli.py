@@ -195,6 +195,9 @@ def _add_train(sub) -> None:
     train.add_argument("--mined-colliding", type=float, default=None,
                        help="share of the mined negatives drawn from failures that collide "
                             "(default 0: like any failure)")
+    train.add_argument("--mined-guided", type=float, default=None,
+                       help="share of each mining round's samples drawn part-guided onto a "
+                            "random region (default 0: all unconstrained)")
     train.add_argument("--energy-scaling", default=None, choices=("none", "sigma"),
                        help="raw energy (default, SE3DiF) or divided by σ(k)")
     train.add_argument("--noise-draw", default=None, choices=("uniform_k", "log_sigma"),
@@ -233,6 +236,7 @@ def _train(args: argparse.Namespace) -> int:
         "noise_draw": args.noise_draw, "score_weighting": args.score_weighting,
         "negatives_per_object": args.negatives, "mined_negatives": args.mined_negatives,
         "mine_every": args.mine_every, "mined_colliding": args.mined_colliding,
+        "mined_guided": args.mined_guided,
     }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
     model_flags = [f"--{n.replace('_', '-')}" for n in ("arch", "config", "energy_scaling")

@@ -6,7 +6,9 @@ grasps even on training objects. Every few steps the trainer samples a handful o
 step's objects with a short Langevin schedule, checks them against the exact mesh, and keeps the
 failures; the energy contrast then pushes those above the good grasps. The pool is the latest
 round's failures per object, stored in the object's own frame so that any later augmentation
-rotation can be applied.
+rotation can be applied. A share of each round's grasps can be sampled part-guided onto a random
+region (a tenth of the cloud, as the paper's targets), so the pools also hold the failures of
+constrained sampling.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from cgdf.data.torch_dataset import GraspDataset, rotation_lift
 from cgdf.diffusion.langevin import LangevinSchedule
 from cgdf.eval.grasp_checks import check_grasps
 from cgdf.model import GraspEnergyModel
+from cgdf.sampling.regions import random_regions
 from cgdf.sampling.sampler import SamplerConfig, sample
 
 
@@ -37,6 +40,9 @@ class MiningSettings:
     """Of the ``per_object`` draws, this share comes from the pool's colliding failures (when
     it has any; the rest are drawn from the whole pool): a dual-arm pair fails when either arm
     collides, so collisions may deserve more weight than their share among the failures."""
+    guided_share: float = 0.0
+    """Of each round's ``grasps``, this share is sampled part-guided onto one random region of
+    the item's cloud (the rest unconstrained)."""
 
 
 class NegativeMiner:
@@ -56,11 +62,9 @@ class NegativeMiner:
         success, colliding = [], []
         for item in items:
             index = int(item["index"])
-            result = sample(model, item["points"].cpu().numpy(), None,
-                            self.round_config(step, index), threshold=0.0)
             lift = rotation_lift(item["rotation"].cpu())
-            poses = lift.T @ result.poses[0]  # item frame → object frame
-            check = check_grasps(self._mesh(index), poses, gripper=self.gripper)
+            poses = lift.T @ self._sample(model, item["points"].cpu().numpy(), step, index)
+            check = check_grasps(self._mesh(index), poses, gripper=self.gripper)  # object frame
             ok = check.success
             success.append(ok.mean())
             colliding.append(check.collision.mean())
@@ -70,12 +74,32 @@ class NegativeMiner:
         return {"mined_success": float(np.mean(success)),
                 "mined_colliding": float(np.mean(colliding))}
 
-    def round_config(self, step: int, index: int):
-        """The sampler settings of one object's mining round (seeded by step and object)."""
+    def _sample(self, model: GraspEnergyModel, cloud: np.ndarray, step: int,
+                index: int) -> np.ndarray:
+        """One round's grasps ``(grasps, 4, 4)`` on ``cloud`` (item frame): the unconstrained
+        ones first, then the part-guided ones."""
         s = self.settings
-        return SamplerConfig(n_grasps=s.grasps, guidance="none",
+        n_guided = round(s.guided_share * s.grasps)
+        out = []
+        if n_guided < s.grasps:
+            config = self.round_config(step, index, s.grasps - n_guided, "none")
+            out.append(sample(model, cloud, None, config, threshold=0.0).poses[0])
+        if n_guided:
+            config = self.round_config(step, index, n_guided, "part")
+            rng = np.random.default_rng(config.seed)
+            region = random_regions(cloud, 1, max(1, len(cloud) // 10), rng)
+            out.append(sample(model, cloud, region, config, threshold=0.0).poses[0])
+        return np.concatenate(out)
+
+    def round_config(self, step: int, index: int, n_grasps: int | None = None,
+                     guidance: str = "none") -> SamplerConfig:
+        """The sampler settings of one object's mining round (seeded by step, object and
+        guidance, so the two parts of a round start from different grasps)."""
+        s = self.settings
+        seed = s.seed * 1_000_003 + step * 4099 + index + (1 << 40 if guidance == "part" else 0)
+        return SamplerConfig(n_grasps=n_grasps or s.grasps, guidance=guidance,
                              schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps),
-                             seed=s.seed * 1_000_003 + step * 4099 + index)
+                             seed=seed)
 
     def fill(self, items: list[dict], step: int) -> None:
         """Replaces the first ``per_object`` negatives of each item whose object has a pool by

@@ -60,6 +60,9 @@ class TrainConfig:
     mined_colliding: float = 0.0
     """Share of the mined negatives drawn from failures that collide (see
     :class:`cgdf.mining.MiningSettings`); 0 = drawn like any failure."""
+    mined_guided: float = 0.0
+    """Share of each mining round's grasps sampled part-guided onto a random region; 0 = all
+    unconstrained."""
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 250
@@ -75,10 +78,11 @@ class TrainConfig:
         check_numbers(self, "TrainConfig.", skip=("noise_draw", "score_weighting"),
                       may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
                                    "negatives_per_object", "negative_weight",
-                                   "mined_negatives", "mined_colliding"))
-        if self.mined_colliding > 1:
-            raise ValueError(f"TrainConfig.mined_colliding is a share in [0, 1], got "
-                             f"{self.mined_colliding}")
+                                   "mined_negatives", "mined_colliding", "mined_guided"))
+        for name in ("mined_colliding", "mined_guided"):
+            if getattr(self, name) > 1:
+                raise ValueError(f"TrainConfig.{name} is a share in [0, 1], got "
+                                 f"{getattr(self, name)}")
         if self.mined_negatives > self.negatives_per_object:
             raise ValueError(f"TrainConfig.mined_negatives ({self.mined_negatives}) cannot exceed "
                              f"negatives_per_object ({self.negatives_per_object})")
@@ -181,7 +185,8 @@ class Trainer:
         if config.mined_negatives:
             self.miner = NegativeMiner(self.train_set, MiningSettings(
                 config.mined_negatives, config.mine_grasps, config.mine_steps,
-                config.mine_fit_steps, config.seed, config.mined_colliding), model_config.gripper)
+                config.mine_fit_steps, config.seed, config.mined_colliding, config.mined_guided),
+                model_config.gripper)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
                                            weight_decay=config.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(

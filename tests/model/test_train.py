@@ -299,6 +299,42 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     assert all(np.abs(miner.pools[0] - b).max(axis=(1, 2)).min() < 1e-5 for b in back)
 
 
+def test_guided_mining_pools_the_failures_of_part_guided_samples(chair_only, fitted_chair,
+                                                                  tmp_path):
+    """With ``guided_share = 0.5`` a round's last half is sampled part-guided onto a random tenth
+    of the cloud: re-sampling the same way and checking gives exactly the pooled failures. (The
+    fitted model, so that the guidance steers.)"""
+    import numpy as np
+
+    from cgdf.data.torch_dataset import rotation_lift
+    from cgdf.eval.grasp_checks import check_grasps
+    from cgdf.sampling.regions import random_regions
+    from cgdf.sampling.sampler import sample
+
+    trainer = Trainer(chair_only, tmp_path, TINY, replace(MINING, mined_guided=0.5, mine_steps=10,
+                                                          mine_fit_steps=5), init=fitted_chair)
+    trainer.close()
+    miner, item = trainer.miner, trainer.train_set[0]
+    miner.mine(trainer.model, [item], step=5)
+    cloud = item["points"].numpy()
+    half = MINING.mine_grasps // 2
+    guided_config = miner.round_config(5, 0, half, "part")
+    region = random_regions(cloud, 1, len(cloud) // 10, np.random.default_rng(guided_config.seed))
+    guided = sample(trainer.model, cloud, region, guided_config, threshold=0.0).poses[0]
+    unguided = sample(trainer.model, cloud, None, replace(guided_config, guidance="none"),
+                      threshold=0.0).poses[0]
+    assert not np.allclose(guided, unguided, atol=1e-3)  # the same starts, steered elsewhere
+    free_config = miner.round_config(5, 0, half)
+    assert free_config.seed != guided_config.seed  # the two parts start from different grasps
+    free = sample(trainer.model, cloud, None, free_config, threshold=0.0)
+    lift = rotation_lift(item["rotation"].double().numpy())
+    poses = lift.T @ np.concatenate([free.poses[0], guided])
+    mesh = miner._mesh(0)
+    ok = check_grasps(mesh, poses).success
+    assert not ok.all()
+    assert np.allclose(miner.pools[0], poses[~ok], atol=1e-5)
+
+
 def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     from cgdf.cli import main
 
@@ -313,11 +349,12 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "cli"), "--steps", "1",
                  "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
                  "--init", str(tmp_path / "base" / "model.pt"), "--negatives", "5",
-                 "--mined-negatives", "3", "--mine-every", "7", "--mined-colliding", "0.5"]) == 0
+                 "--mined-negatives", "3", "--mine-every", "7", "--mined-colliding", "0.5",
+                 "--mined-guided", "0.25"]) == 0
     cli = read_checkpoint(tmp_path / "cli" / "last.pt")
     c = cli["train_config"]
     assert (c["negatives_per_object"], c["mined_negatives"], c["mine_every"],
-            c["mined_colliding"]) == (5, 3, 7, 0.5)
+            c["mined_colliding"], c["mined_guided"]) == (5, 3, 7, 0.5, 0.25)
     assert cli["initialised_from"]["step"] == 2 and cli["mined"]  # step 0 mined
     capsys.readouterr()
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
@@ -339,6 +376,10 @@ def test_bad_mining_configs_are_rejected():
         TrainConfig(mined_negatives=4, mine_every=0)
     with pytest.raises(ValueError, match="mined_colliding is a share"):
         TrainConfig(mined_negatives=4, mined_colliding=1.5)
+    with pytest.raises(ValueError, match="mined_guided is a share"):
+        TrainConfig(mined_negatives=4, mined_guided=2.0)
+    with pytest.raises(ValueError, match="mined_guided must be"):
+        TrainConfig(mined_negatives=4, mined_guided=-0.5)
 
 
 def test_bad_mined_pools_are_rejected(tiny_data, tmp_path):
