@@ -83,6 +83,9 @@ class TrainConfig:
             if getattr(self, name) > 1:
                 raise ValueError(f"TrainConfig.{name} is a share in [0, 1], got "
                                  f"{getattr(self, name)}")
+            if getattr(self, name) and not self.mined_negatives:
+                raise ValueError(f"TrainConfig.{name} needs mined_negatives > 0 (without mining "
+                                 "it would do nothing)")
         if self.mined_negatives > self.negatives_per_object:
             raise ValueError(f"TrainConfig.mined_negatives ({self.mined_negatives}) cannot exceed "
                              f"negatives_per_object ({self.negatives_per_object})")

@@ -380,6 +380,9 @@ def test_bad_mining_configs_are_rejected():
         TrainConfig(mined_negatives=4, mined_guided=2.0)
     with pytest.raises(ValueError, match="mined_guided must be"):
         TrainConfig(mined_negatives=4, mined_guided=-0.5)
+    for name in ("mined_colliding", "mined_guided"):
+        with pytest.raises(ValueError, match=f"{name} needs mined_negatives > 0"):
+            TrainConfig(**{name: 0.5})
 
 
 def test_bad_mined_pools_are_rejected(tiny_data, tmp_path):
