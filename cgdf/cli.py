@@ -161,7 +161,10 @@ def _add_train(sub) -> None:
     train = sub.add_parser("train", formatter_class=fmt,
                            help="train a grasp energy model by SE(3) denoising score matching")
     train.add_argument("--data", required=True, help="dataset directory (from `cgdf dataset make`)")
-    train.add_argument("--out", required=True, help="run directory (checkpoints, logs)")
+    train.add_argument("--out", required=True,
+                       help="run directory: model.pt and last.pt are rewritten at every "
+                            "checkpoint, so a run is done when the command exits (its last "
+                            "line names model.pt's step), not when model.pt appears")
     train.add_argument("--arch", default=None, choices=("cgdf", "se3diff"),
                        help="tri-plane features (cgdf, the default) or one global latent "
                             "(se3diff baseline)")

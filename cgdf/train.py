@@ -167,6 +167,8 @@ class Trainer:
             model_config = start.config
             self.initialised_from = {"path": str(init), "step": int(meta.get("step", 0)),
                                      "data_fingerprint": meta.get("data_fingerprint")}
+            if meta.get("initialised_from") is not None:  # keep the whole lineage
+                self.initialised_from["initialised_from"] = meta["initialised_from"]
         if resume:
             payload = read_checkpoint(self.out / "last.pt", self.device)
             model_config = ModelConfig.from_dict(payload["model_config"])

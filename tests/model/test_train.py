@@ -345,7 +345,13 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     base = _state(tmp_path / "base" / "model.pt")
     assert all(torch.equal(base[k], v) for k, v in tuned.model.state_dict().items())
     tuned.run(progress=False)
-    assert read_checkpoint(tmp_path / "tuned" / "model.pt")["initialised_from"]["step"] == 2
+    lineage = read_checkpoint(tmp_path / "tuned" / "model.pt")["initialised_from"]
+    assert lineage["step"] == 2 and "initialised_from" not in lineage  # base was trained fresh
+    Trainer(tiny_data, tmp_path / "tuned2", TINY, replace(QUICK, steps=1),
+            init=tmp_path / "tuned" / "model.pt").run(progress=False)
+    lineage = read_checkpoint(tmp_path / "tuned2" / "model.pt")["initialised_from"]
+    assert lineage["path"] == str(tmp_path / "tuned" / "model.pt") and lineage["step"] == 1
+    assert lineage["initialised_from"]["path"] == str(tmp_path / "base" / "model.pt")
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "cli"), "--steps", "1",
                  "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
                  "--init", str(tmp_path / "base" / "model.pt"), "--negatives", "5",
