@@ -201,6 +201,9 @@ def _add_train(sub) -> None:
     train.add_argument("--mined-guided", type=float, default=None,
                        help="share of each mining round's samples drawn part-guided onto a "
                             "random region (default 0: all unconstrained)")
+    train.add_argument("--random-negatives", type=int, default=None,
+                       help="of each object's hard negatives, how many are random poses around "
+                            "the cloud (default 0)")
     train.add_argument("--energy-scaling", default=None, choices=("none", "sigma"),
                        help="raw energy (default, SE3DiF) or divided by σ(k)")
     train.add_argument("--noise-draw", default=None, choices=("uniform_k", "log_sigma"),
@@ -239,7 +242,7 @@ def _train(args: argparse.Namespace) -> int:
         "noise_draw": args.noise_draw, "score_weighting": args.score_weighting,
         "negatives_per_object": args.negatives, "mined_negatives": args.mined_negatives,
         "mine_every": args.mine_every, "mined_colliding": args.mined_colliding,
-        "mined_guided": args.mined_guided,
+        "mined_guided": args.mined_guided, "random_negatives": args.random_negatives,
     }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
     model_flags = [f"--{n.replace('_', '-')}" for n in ("arch", "config", "energy_scaling")

@@ -24,7 +24,9 @@ from cgdf.data.torch_dataset import GraspDataset, SampleConfig
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
                                   draw_noise, sdf_loss)
 from cgdf.mining import MiningSettings, NegativeMiner
-from cgdf.model import GraspEnergyModel, ModelConfig, pose_to_center_rotation
+from cgdf.diffusion.langevin import initial_grasps
+from cgdf.model import (GraspEnergyModel, ModelConfig, center_rotation_to_pose,
+                        pose_to_center_rotation)
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,10 @@ class TrainConfig:
     mined_guided: float = 0.0
     """Share of each mining round's grasps sampled part-guided onto a random region; 0 = all
     unconstrained."""
+    random_negatives: int = 0
+    """Of each object's ``negatives_per_object``, how many are random poses (centres uniform in
+    the cloud's box grown by 5 cm, uniform rotations: the sampler's starts and the energy AUC's
+    negatives); they take the last places, after the near misses, and mined ones the first."""
     val_every: int = 250
     val_batches: int = 4
     checkpoint_every: int = 250
@@ -78,7 +84,8 @@ class TrainConfig:
         check_numbers(self, "TrainConfig.", skip=("noise_draw", "score_weighting"),
                       may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
                                    "negatives_per_object", "negative_weight",
-                                   "mined_negatives", "mined_colliding", "mined_guided"))
+                                   "mined_negatives", "mined_colliding", "mined_guided",
+                                   "random_negatives"))
         for name in ("mined_colliding", "mined_guided"):
             if getattr(self, name) > 1:
                 raise ValueError(f"TrainConfig.{name} is a share in [0, 1], got "
@@ -86,12 +93,14 @@ class TrainConfig:
             if getattr(self, name) and not self.mined_negatives:
                 raise ValueError(f"TrainConfig.{name} needs mined_negatives > 0 (without mining "
                                  "it would do nothing)")
-        if self.mined_negatives > self.negatives_per_object:
-            raise ValueError(f"TrainConfig.mined_negatives ({self.mined_negatives}) cannot exceed "
+        if self.mined_negatives + self.random_negatives > self.negatives_per_object:
+            raise ValueError(f"TrainConfig.mined_negatives + random_negatives ("
+                             f"{self.mined_negatives} + {self.random_negatives}) cannot exceed "
                              f"negatives_per_object ({self.negatives_per_object})")
-        if self.mined_negatives and not self.negative_weight:
-            raise ValueError("TrainConfig.mined_negatives needs negative_weight > 0 (mined "
-                             "grasps enter the energy contrast)")
+        for name in ("mined_negatives", "random_negatives"):
+            if getattr(self, name) and not self.negative_weight:
+                raise ValueError(f"TrainConfig.{name} needs negative_weight > 0 (they enter the "
+                                 "energy contrast)")
 
     def sample_config(self) -> SampleConfig:
         return SampleConfig(n_points=self.cloud_points, n_sdf=self.sdf_points,
@@ -102,6 +111,19 @@ class TrainConfig:
     def from_dict(cls, d: dict) -> "TrainConfig":
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def fill_random_negatives(items: list[dict], n: int, generator: torch.Generator,
+                          grasp_center: torch.Tensor, margin: float = 0.05) -> None:
+    """Replaces the last ``n`` negatives of each item by random poses around its cloud."""
+    for item in items:
+        points = item["points"].cpu().unsqueeze(0)
+        centers, rotations = initial_grasps(points.amin(dim=1) - margin,
+                                            points.amax(dim=1) + margin, n, generator)
+        negatives = item["negatives"].clone()
+        poses = center_rotation_to_pose(centers, rotations, grasp_center.cpu())[0]
+        negatives[len(negatives) - n:] = poses.to(negatives.dtype)
+        item["negatives"] = negatives
 
 
 def lr_factor(step: int, c: TrainConfig) -> float:
@@ -258,6 +280,9 @@ class Trainer:
             if self.step % self.config.mine_every == 0:
                 mined = self.miner.mine(self.model, items, self.step)
             self.miner.fill(items, self.step)
+        if self.config.random_negatives:
+            g = torch.Generator().manual_seed(self.config.seed * 104_729 + self.step)
+            fill_random_negatives(items, self.config.random_negatives, g, self.model.grasp_center)
         self.model.train()
         g = torch.Generator(device=self.device).manual_seed(self.config.seed * 7919 + self.step)
         losses = self.losses(items, g)

@@ -356,11 +356,12 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
                  "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
                  "--init", str(tmp_path / "base" / "model.pt"), "--negatives", "5",
                  "--mined-negatives", "3", "--mine-every", "7", "--mined-colliding", "0.5",
-                 "--mined-guided", "0.25"]) == 0
+                 "--mined-guided", "0.25", "--random-negatives", "1"]) == 0
     cli = read_checkpoint(tmp_path / "cli" / "last.pt")
     c = cli["train_config"]
     assert (c["negatives_per_object"], c["mined_negatives"], c["mine_every"],
-            c["mined_colliding"], c["mined_guided"]) == (5, 3, 7, 0.5, 0.25)
+            c["mined_colliding"], c["mined_guided"], c["random_negatives"]) == (5, 3, 7, 0.5,
+                                                                                  0.25, 1)
     assert cli["initialised_from"]["step"] == 2 and cli["mined"]  # step 0 mined
     capsys.readouterr()
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
@@ -389,6 +390,35 @@ def test_bad_mining_configs_are_rejected():
     for name in ("mined_colliding", "mined_guided"):
         with pytest.raises(ValueError, match=f"{name} needs mined_negatives > 0"):
             TrainConfig(**{name: 0.5})
+
+
+def test_random_negatives_take_the_last_places_around_the_cloud(tiny_data, tmp_path):
+    from cgdf.model import pose_to_center_rotation
+    from cgdf.train import fill_random_negatives
+
+    config = replace(QUICK, steps=1, negatives_per_object=6, random_negatives=2)
+    trainer = Trainer(tiny_data, tmp_path, TINY, config)
+    items = [trainer.train_set[i] for i in trainer.batch_indices(0)]
+    before = [it["negatives"].clone() for it in items]
+    fill_random_negatives(items, 2, torch.Generator().manual_seed(3), trainer.model.grasp_center)
+    for item, old in zip(items, before):
+        assert torch.equal(item["negatives"][:4], old[:4])  # the near misses stay
+        assert not torch.allclose(item["negatives"][4:], old[4:])
+        centers, rotations = pose_to_center_rotation(item["negatives"][4:],
+                                                     trainer.model.grasp_center)
+        lo, hi = item["points"].amin(dim=0) - 0.05, item["points"].amax(dim=0) + 0.05
+        assert ((centers >= lo) & (centers <= hi)).all()
+        eye = torch.eye(3).expand(2, 3, 3)
+        assert torch.allclose(rotations @ rotations.transpose(-1, -2), eye, atol=1e-5)
+    # The trainer draws them on every step, so the contrast term sees other poses than without.
+    plain = Trainer(tiny_data, tmp_path / "plain", TINY, replace(config, random_negatives=0))
+    assert trainer.train_step()["negative"] != plain.train_step()["negative"]
+    trainer.close()
+    plain.close()
+    with pytest.raises(ValueError, match="mined_negatives \\+ random_negatives"):
+        TrainConfig(negatives_per_object=4, mined_negatives=2, random_negatives=3)
+    with pytest.raises(ValueError, match="random_negatives needs negative_weight > 0"):
+        TrainConfig(random_negatives=2, negative_weight=0.0)
 
 
 def test_bad_mined_pools_are_rejected(tiny_data, tmp_path):
