@@ -21,10 +21,10 @@ import torch
 from cgdf.checkpoint import data_fingerprint, load_model, read_checkpoint, save_checkpoint
 from cgdf.config_checks import check_numbers
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
+from cgdf.diffusion.langevin import initial_grasps
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
                                   draw_noise, sdf_loss)
 from cgdf.mining import MiningSettings, NegativeMiner
-from cgdf.diffusion.langevin import initial_grasps
 from cgdf.model import (GraspEnergyModel, ModelConfig, center_rotation_to_pose,
                         pose_to_center_rotation)
 
