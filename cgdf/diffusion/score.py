@@ -141,16 +141,19 @@ def sdf_loss(model: GraspEnergyModel, latent: ShapeLatent, points: torch.Tensor,
 
 def contrast_loss(model: GraspEnergyModel, latent: ShapeLatent, good: torch.Tensor,
                   negatives: torch.Tensor) -> torch.Tensor:
-    """``mean softplus(E(good_i) − E(negative_i))`` at ``k_min``: the first ``n`` good grasps of
-    each object against its ``n`` near misses ``(B, n, 4, 4)`` (both drawn at random, so the pairs
-    are unrelated). Pushes the energy of grasps that collide or slip above that of good ones,
-    which denoising alone learns slowly (collisions are a small CPU model's main failure)."""
-    n = min(good.shape[1], negatives.shape[1])
-    poses = torch.cat([good[:, :n], negatives[:, :n]], dim=1)
+    """``mean softplus(E(good_j) − E(negative_j))`` at ``k_min`` over all of each object's
+    negatives ``(B, M, 4, 4)``, negative ``j`` against good grasp ``j mod n`` of the first
+    ``n = min(G, M)`` (both drawn at random, so the pairs are unrelated). Pushes the energy of
+    grasps that collide or slip above that of good ones, which denoising alone learns slowly
+    (collisions are a small CPU model's main failure)."""
+    m = negatives.shape[1]
+    n = min(good.shape[1], m)
+    poses = torch.cat([good[:, :n], negatives], dim=1)
     k = torch.full(poses.shape[:2], K_MIN, device=poses.device)
     e = model.energy(latent, poses, k)
     if model.config.energy_scaling == "sigma":
         # Compare the head's outputs: the scaled energy is 31× steeper at k_min, and a margin
         # that steep swamps the other losses (a tiny model's energy went flat with it).
         e = e * sigma(k)
-    return torch.nn.functional.softplus(e[:, :n] - e[:, n:]).mean()
+    pair = torch.arange(m, device=poses.device) % n
+    return torch.nn.functional.softplus(e[:, :n][:, pair] - e[:, n:]).mean()

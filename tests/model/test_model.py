@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from cgdf import kin
-from cgdf.diffusion.score import (K_MIN, denoising_loss, draw_noise, energy_and_score, hat,
+from cgdf.diffusion.score import (K_MIN, contrast_loss, denoising_loss, draw_noise, energy_and_score, hat,
                                   k_of_sigma, random_rotations, sigma, so3_exp)
 from cgdf.model import GraspEnergyModel, ShapeLatent, preset
 from cgdf.model.planes import sample_planes
@@ -230,6 +230,30 @@ def test_sigma_weighting_scales_the_score_loss_by_sigma():
     assert torch.allclose(weighted, sigma(k[0, 0]) * plain)
     with pytest.raises(ValueError, match="score weighting: expected one of"):
         denoising_loss(model, latent, c, r, k, z, "sigma2")
+
+
+def test_contrast_takes_every_negative_even_beyond_the_good_grasps():
+    torch.manual_seed(0)
+    model = GraspEnergyModel.from_config(TINY).eval()
+    latent = model.encode(_cloud(b=1))
+    g = torch.Generator().manual_seed(4)
+
+    def poses(n):
+        h = torch.eye(4).repeat(1, n, 1, 1)
+        h[0, :, :3, :3] = random_rotations((1, n), g)[0]
+        h[0, :, :3, 3] = 0.2 * torch.rand(n, 3, generator=g) - 0.1
+        return h
+
+    good, negatives = poses(3), poses(7)
+    with torch.no_grad():
+        e = model.energy(latent, torch.cat([good, negatives], dim=1),
+                         torch.full((1, 10), K_MIN))[0]
+        expected = torch.nn.functional.softplus(e[torch.arange(7) % 3] - e[3:]).mean()
+        assert torch.allclose(contrast_loss(model, latent, good, negatives), expected, atol=1e-6)
+        # Fewer negatives than good grasps: only as many good grasps are used.
+        few = torch.nn.functional.softplus(e[:2] - e[3:5]).mean()
+        assert torch.allclose(contrast_loss(model, latent, good, negatives[:, :2]), few,
+                              atol=1e-6)
 
 
 def test_presets_have_the_stated_sizes():

@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from cgdf.checkpoint import CheckpointError, data_fingerprint, load_model, read_checkpoint
+from cgdf.model import GraspEnergyModel
 from cgdf.runlog.json_log import read_json_log
 from cgdf.train import TrainConfig, Trainer, lr_factor
 from tests.model.conftest import TINY
@@ -85,7 +86,6 @@ def test_short_fit_ranks_dataset_grasps_below_random_poses(chair_only, fitted_ch
     from cgdf.data.labelling import sample_surface
     from cgdf.data.torch_dataset import good_single_grasps
     from cgdf.eval.model_quality import _auc_against_random
-    from cgdf.model import GraspEnergyModel
 
     f = read_grasp_file(chair_only / "grasps" / "chair_000000.h5")
     cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, 256, np.random.default_rng(0))
@@ -174,7 +174,11 @@ def test_two_gloo_processes_take_the_same_steps_as_one(tiny_data, tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     Trainer(tiny_data, tmp_path / "single", TINY, replace(QUICK, steps=3)).run(progress=False)
     a, b = _state(tmp_path / "gloo" / "model.pt"), _state(tmp_path / "single" / "model.pt")
-    assert all(torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4) for k in a)
+    # The energy is defined up to a constant, so the head's output bias gets only roundoff
+    # gradients (~1e-10), which Adam turns into steps of a few percent of lr, of either sign.
+    offset = f"head.{len(GraspEnergyModel.from_config(TINY).head) - 1}.bias"
+    assert offset in a
+    assert all(torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4) for k in a if k != offset)
     losses_gloo = read_json_log(tmp_path / "gloo" / "train.mcap")["/train"]
     losses_single = read_json_log(tmp_path / "single" / "train.mcap")["/train"]
     assert [r["total"] for r in losses_gloo] == pytest.approx([r["total"] for r in losses_single],
