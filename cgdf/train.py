@@ -27,6 +27,7 @@ from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, 
 from cgdf.mining import MiningSettings, NegativeMiner
 from cgdf.model import (GraspEnergyModel, ModelConfig, center_rotation_to_pose,
                         pose_to_center_rotation)
+from cgdf.sampling.sampler import SamplerConfig
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,10 @@ class TrainConfig:
 
 
 def fill_random_negatives(items: list[dict], n: int, generator: torch.Generator,
-                          grasp_center: torch.Tensor, margin: float = 0.05) -> None:
-    """Replaces the last ``n`` negatives of each item by random poses around its cloud."""
+                          grasp_center: torch.Tensor,
+                          margin: float = SamplerConfig.margin) -> None:
+    """Replaces the last ``n`` negatives of each item by random poses around its cloud, drawn
+    like the sampler's starting poses."""
     for item in items:
         points = item["points"].cpu().unsqueeze(0)
         centers, rotations = initial_grasps(points.amin(dim=1) - margin,
