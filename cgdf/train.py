@@ -21,7 +21,7 @@ import torch
 from cgdf.checkpoint import data_fingerprint, load_model, read_checkpoint, save_checkpoint
 from cgdf.config_checks import check_numbers
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
-from cgdf.diffusion.langevin import initial_grasps
+from cgdf.diffusion.langevin import initial_grasps_around
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
                                   draw_noise, sdf_loss)
 from cgdf.mining import MiningSettings, NegativeMiner
@@ -120,9 +120,8 @@ def fill_random_negatives(items: list[dict], n: int, generator: torch.Generator,
     """Replaces the last ``n`` negatives of each item by random poses around its cloud, drawn
     like the sampler's starting poses."""
     for item in items:
-        points = item["points"].cpu().unsqueeze(0)
-        centers, rotations = initial_grasps(points.amin(dim=1) - margin,
-                                            points.amax(dim=1) + margin, n, generator)
+        centers, rotations = initial_grasps_around(item["points"].cpu().unsqueeze(0), n,
+                                                   generator, margin)
         negatives = item["negatives"].clone()
         poses = center_rotation_to_pose(centers, rotations, grasp_center.cpu())[0]
         negatives[len(negatives) - n:] = poses.to(negatives.dtype)

@@ -62,12 +62,15 @@ class StepState:
 EnergyFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
-def initial_grasps(lo: torch.Tensor, hi: torch.Tensor, n: int, generator: torch.Generator):
-    """Grasp centres uniform in the box ``[lo, hi]`` ``(B, 3)`` and uniform rotations."""
-    b = lo.shape[0]
-    u = torch.rand(b, n, 3, generator=generator, device=lo.device)
+def initial_grasps_around(cloud: torch.Tensor, n: int, generator: torch.Generator,
+                          margin: float):
+    """The sampler's starting poses for clouds ``(B, N, 3)``: ``n`` grasp centres uniform in each
+    cloud's bounding box grown by ``margin`` (metres), and uniform rotations."""
+    lo = cloud.amin(dim=1) - margin
+    hi = cloud.amax(dim=1) + margin
+    u = torch.rand(cloud.shape[0], n, 3, generator=generator, device=cloud.device)
     centers = lo.unsqueeze(1) + u * (hi - lo).unsqueeze(1)
-    return centers, random_rotations((b, n), generator, device=lo.device)
+    return centers, random_rotations((cloud.shape[0], n), generator, device=cloud.device)
 
 
 def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor, unit: float,

@@ -15,7 +15,7 @@ import torch
 from cgdf.data.grasp_file import read_grasp_file
 from cgdf.data.labelling import sample_surface
 from cgdf.data.torch_dataset import good_single_grasps, split_names
-from cgdf.diffusion.langevin import LangevinSchedule, initial_grasps
+from cgdf.diffusion.langevin import LangevinSchedule, initial_grasps_around
 from cgdf.diffusion.score import K_MIN
 from cgdf.eval.grasp_checks import check_grasps, energy_auc
 from cgdf.model import GraspEnergyModel
@@ -82,8 +82,7 @@ def _auc_against_random(model: GraspEnergyModel, cloud: torch.Tensor, good: np.n
     g = torch.Generator().manual_seed(seed + 1)
     pick = torch.randperm(len(good), generator=g)[:n]
     good_t = torch.as_tensor(good[pick.numpy()], dtype=torch.float32).unsqueeze(0)
-    margin = 0.05
-    c_rand, r_rand = initial_grasps(cloud.amin(dim=1) - margin, cloud.amax(dim=1) + margin, n, g)
+    c_rand, r_rand = initial_grasps_around(cloud, n, g, SamplerConfig.margin)
     with torch.no_grad():
         latent = model.encode(cloud)
         c_good, r_good = pose_to_center_rotation(good_t, model.grasp_center)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cgdf.diffusion.langevin import LangevinSchedule, StepState, initial_grasps, langevin
+from cgdf.diffusion.langevin import LangevinSchedule, StepState, initial_grasps_around, langevin
 from cgdf.diffusion.schedule import K_MIN, sigma
 from cgdf.diffusion.score import tangent_gradient
 from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
@@ -92,9 +92,8 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
         parts = [model.encode(cloud_t[:, torch.as_tensor(r)], full.center) for r in regions or []]
     r_count = max(1, len(parts))
     g = torch.Generator().manual_seed(config.seed)
-    lo = cloud_t.amin(dim=1) - config.margin
-    hi = cloud_t.amax(dim=1) + config.margin
-    c0, r0 = initial_grasps(lo.expand(r_count, 3), hi.expand(r_count, 3), config.n_grasps, g)
+    c0, r0 = initial_grasps_around(cloud_t.expand(r_count, -1, -1), config.n_grasps, g,
+                                   config.margin)
     energy = _GuidedEnergy(model, full, parts, config.guidance)
 
     def on_step(state: StepState) -> None:
