@@ -156,4 +156,4 @@ def contrast_loss(model: GraspEnergyModel, latent: ShapeLatent, good: torch.Tens
         # that steep swamps the other losses (a tiny model's energy went flat with it).
         e = e * sigma(k)
     pair = torch.arange(m, device=poses.device) % n
-    return torch.nn.functional.softplus(e[:, :n][:, pair] - e[:, n:]).mean()
+    return torch.nn.functional.softplus(e[:, pair] - e[:, n:]).mean()

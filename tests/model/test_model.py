@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from cgdf import kin
-from cgdf.diffusion.score import (K_MIN, contrast_loss, denoising_loss, draw_noise, energy_and_score, hat,
-                                  k_of_sigma, random_rotations, sigma, so3_exp)
+from cgdf.diffusion.score import (K_MIN, contrast_loss, denoising_loss, draw_noise,
+                                  energy_and_score, hat, k_of_sigma, random_rotations, sigma,
+                                  so3_exp)
 from cgdf.model import GraspEnergyModel, ShapeLatent, preset
 from cgdf.model.planes import sample_planes
 from cgdf.model.vn import VNLeakyReLU, VNLinear, VNResnetBlock
