@@ -7,11 +7,16 @@ Run by hand (never part of the tests): ``python bench/bench_train.py [--data DIR
 2. Training steps per second (4 objects × 32 grasps, 1000-point clouds, hard negatives).
 3. Energy + score evaluations per second for 300 grasps (the sampler's inner operation: one
    forward and one first-order backward, no graph kept).
+4. Mined training (the shipped fine-tune's negatives, a mining round every 4 steps), seconds
+   per step in one process against two ``torchrun`` processes (gloo), one thread each.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -68,13 +73,49 @@ def evaluations_per_second(config_name: str, device: str, repeats: int) -> float
     return repeats * 300 / (time.perf_counter() - t)
 
 
+MINED = dict(negatives_per_object=36, mined_negatives=32, mined_colliding=0.75,
+             random_negatives=4, negative_weight=0.5)
+
+
+def mined_worker(data: str, steps: int) -> None:
+    """One process of section 4 (run through ``torchrun`` or alone): times ``steps`` mined
+    training steps after one warm-up round and prints the seconds per step on rank 0."""
+    config = replace(TrainConfig(**MINED), steps=10_000, val_every=10**9,
+                     checkpoint_every=10**9)
+    with tempfile.TemporaryDirectory() as out:
+        trainer = Trainer(data, out, preset("small"), config)
+        for _ in range(config.mine_every):
+            trainer.train_step()
+        t = time.perf_counter()
+        for _ in range(steps):
+            trainer.train_step()
+        seconds = (time.perf_counter() - t) / steps
+        trainer.close()
+    if trainer.dist.rank == 0:
+        print(f"seconds per step {seconds:.4f}", flush=True)
+
+
+def mined_seconds_per_step(data: str, processes: int, steps: int) -> float:
+    worker = [__file__, "--mined-worker", "--data", data, "--steps", str(steps)]
+    launch = ([sys.executable] if processes == 1 else
+              [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", str(processes),
+               "--master_port", "29631"])
+    done = subprocess.run(launch + worker, capture_output=True, text=True, check=True,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    line = [x for x in done.stdout.splitlines() if x.startswith("seconds per step")][-1]
+    return float(line.split()[-1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", help="a dataset from `cgdf dataset make` (default: 8 procedural "
                         "objects labelled into a temporary directory)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--steps", type=int, default=10, help="timed steps per config")
+    parser.add_argument("--mined-worker", action="store_true", help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
+    if args.mined_worker:
+        return mined_worker(args.data, args.steps)
     print(f"torch {torch.__version__}, device {args.device}, {torch.get_num_threads()} threads")
     if args.data is None:
         args.data = tempfile.mkdtemp(prefix="cgdf-bench-data-")
@@ -102,6 +143,14 @@ def main() -> None:
     paper = evaluations_per_second("paper", args.device, 3)
     print(f"  small {small:10,.0f} grasps/s   paper {paper:10,.0f} grasps/s   "
           f"ratio {small / paper:5.1f}x")
+
+    if args.device == "cpu":
+        print("4. mined training, small cgdf, seconds per step (one thread per process)")
+        steps = 4 * max(2, args.steps // 2)  # whole mining rounds
+        one = mined_seconds_per_step(args.data, 1, steps)
+        two = mined_seconds_per_step(args.data, 2, steps)
+        print(f"  1 process {one:.3f} s/step   2 torchrun processes {two:.3f} s/step   "
+              f"speed-up {one / two:4.2f}x")
 
 
 if __name__ == "__main__":

@@ -74,6 +74,16 @@ class NegativeMiner:
         return {"mined_success": float(np.mean(success)),
                 "mined_colliding": float(np.mean(colliding))}
 
+    def export(self, indices) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """The pools of those of ``indices`` that have one: ``{index: (failures, colliding)}``,
+        for another process's :meth:`merge`."""
+        return {i: (self.pools[i], self.colliding[i]) for i in indices if i in self.pools}
+
+    def merge(self, pools: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Takes :meth:`export`'s pools in place of this miner's own for those objects."""
+        for index, (failures, colliding) in pools.items():
+            self.pools[int(index)], self.colliding[int(index)] = failures, colliding
+
     def _sample(self, model: GraspEnergyModel, cloud: np.ndarray, step: int,
                 index: int) -> np.ndarray:
         """One round's grasps ``(grasps, 4, 4)`` on ``cloud`` (item frame): the unconstrained

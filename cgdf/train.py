@@ -21,13 +21,12 @@ import torch
 from cgdf.checkpoint import data_fingerprint, load_model, read_checkpoint, save_checkpoint
 from cgdf.config_checks import check_numbers
 from cgdf.data.torch_dataset import GraspDataset, SampleConfig
-from cgdf.diffusion.langevin import initial_grasps_around
+from cgdf.diffusion.langevin import START_MARGIN, initial_grasps_around
 from cgdf.diffusion.score import (NOISE_DRAWS, SCORE_WEIGHTINGS, contrast_loss, denoising_loss,
                                   draw_noise, sdf_loss)
 from cgdf.mining import MiningSettings, NegativeMiner
 from cgdf.model import (GraspEnergyModel, ModelConfig, center_rotation_to_pose,
                         pose_to_center_rotation)
-from cgdf.sampling.sampler import SamplerConfig
 
 
 @dataclass(frozen=True)
@@ -116,7 +115,7 @@ class TrainConfig:
 
 def fill_random_negatives(items: list[dict], n: int, generator: torch.Generator,
                           grasp_center: torch.Tensor,
-                          margin: float = SamplerConfig.margin) -> None:
+                          margin: float = START_MARGIN) -> None:
     """Replaces the last ``n`` negatives of each item by random poses around its cloud, drawn
     like the sampler's starting poses."""
     for item in items:
@@ -136,13 +135,26 @@ def lr_factor(step: int, c: TrainConfig) -> float:
     return c.min_lr_ratio + (1 - c.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t))
 
 
+def rank_device(device: torch.device, local_rank: int) -> torch.device:
+    """The device of one ``torchrun`` process: a bare ``cuda`` means the process's own GPU
+    (``cuda:LOCAL_RANK``), so N ranks on a node use its N GPUs; an explicit index or the CPU
+    stays as given."""
+    if device.type == "cuda" and device.index is None:
+        return torch.device("cuda", local_rank)
+    return device
+
+
 class _Distributed:
-    """Rank and world size under ``torchrun``; a single process otherwise."""
+    """Rank and world size under ``torchrun``; a single process otherwise. The collectives'
+    scalars live on ``device`` (nccl reduces only GPU tensors)."""
 
     def __init__(self, device: torch.device) -> None:
         self.enabled = "WORLD_SIZE" in os.environ and int(os.environ["WORLD_SIZE"]) > 1
+        self.device = device
         if self.enabled and not torch.distributed.is_initialized():
             backend = "nccl" if device.type == "cuda" else "gloo"
+            if device.type == "cuda":
+                torch.cuda.set_device(device)
             torch.distributed.init_process_group(backend)
         self.rank = torch.distributed.get_rank() if self.enabled else 0
         self.world = torch.distributed.get_world_size() if self.enabled else 1
@@ -159,9 +171,25 @@ class _Distributed:
         """Means over ranks of per-rank scalars (the losses of each rank's share)."""
         if not self.enabled:
             return values
-        t = torch.tensor(list(values.values()), dtype=torch.float64)
+        t = torch.tensor(list(values.values()), dtype=torch.float64, device=self.device)
         torch.distributed.all_reduce(t)
         return dict(zip(values, (t / self.world).tolist()))
+
+    def any(self, flag: bool) -> bool:
+        """Whether ``flag`` holds on any rank (so that all ranks stop at the same step)."""
+        if not self.enabled:
+            return flag
+        t = torch.tensor([float(flag)], device=self.device)
+        torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MAX)
+        return bool(t.item())
+
+    def gather(self, obj) -> list:
+        """Every rank's ``obj`` (any picklable value), in rank order."""
+        if not self.enabled:
+            return [obj]
+        out = [None] * self.world
+        torch.distributed.all_gather_object(out, obj)
+        return out
 
     def broadcast(self, model: torch.nn.Module) -> None:
         if self.enabled:
@@ -177,7 +205,7 @@ class Trainer:
                  init: str | os.PathLike | None = None, rerun: str | None = None) -> None:
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.device = torch.device(device)
+        self.device = rank_device(torch.device(device), int(os.environ.get("LOCAL_RANK", 0)))
         self.dist = _Distributed(self.device)
         self.data_root = Path(data)
         self.step = 0
@@ -278,9 +306,8 @@ class Trainer:
         items = [self.train_set[i] for i in self.batch_indices(self.step)]
         mined = None
         if self.miner is not None:
-            # Every rank mines all of the step's objects, so the pools agree across ranks.
             if self.step % self.config.mine_every == 0:
-                mined = self.miner.mine(self.model, items, self.step)
+                mined = self._mine(items)
             self.miner.fill(items, self.step)
         if self.config.random_negatives:
             g = torch.Generator().manual_seed(self.config.seed * 104_729 + self.step)
@@ -300,6 +327,18 @@ class Trainer:
         if mined is not None:
             out.update(mined)  # a running check of the model's samples
         return out
+
+    def _mine(self, items: list[dict]) -> dict[str, float]:
+        """A mining round: each rank samples on its share of the step's objects (the share its
+        losses take), then the new pools are exchanged, so every rank holds the same pools as a
+        single process would; returns the round's shares of successes and collisions."""
+        share = items[self.dist.rank::self.dist.world]
+        shares = self.miner.mine(self.model, share, self.step)
+        if self.dist.enabled:
+            mined = [int(item["index"]) for item in share]
+            for pools in self.dist.gather(self.miner.export(mined)):
+                self.miner.merge(pools)
+        return self.dist.mean(shares)
 
     def validate(self) -> dict[str, float]:
         """Mean losses on the validation objects with fixed noise (comparable across steps);
@@ -335,7 +374,9 @@ class Trainer:
                 while self.step < stop:
                     last = self._one_step()
                     bar.update(self.step, last)
-                    if limit and time.perf_counter() - start > limit:
+                    # Each rank reads its own clock; they must agree to stop, or one would go
+                    # on alone into the next step's all-reduce (and fail or wait there).
+                    if limit and self.dist.any(time.perf_counter() - start > limit):
                         stopped_by_time = True
                         break
         except BaseException:

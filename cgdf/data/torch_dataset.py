@@ -243,7 +243,9 @@ class GraspDataset(Dataset):
             raise ValueError(f"{path}: no grasp pair reaches quality {self.config.min_quality}")
         if self.cache:
             cache_path.parent.mkdir(exist_ok=True)
-            tmp = cache_path.with_name(cache_path.stem + ".part.npz")
+            # One temporary name per process: under torchrun every rank fills the same cache
+            # at once, and the last complete file to be renamed into place wins.
+            tmp = cache_path.with_name(f"{cache_path.stem}.{os.getpid()}.part.npz")
             np.savez(tmp, surface=pools.surface, sdf_points=pools.sdf_points, sdf=pools.sdf,
                      grasps=pools.grasps, negatives=pools.negatives)
             os.replace(tmp, cache_path)

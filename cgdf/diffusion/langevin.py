@@ -62,6 +62,10 @@ class StepState:
 EnergyFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
+START_MARGIN = 0.05
+"""How far (m) the starting centres may lie outside the cloud's bounding box, by default."""
+
+
 def initial_grasps_around(cloud: torch.Tensor, n: int, generator: torch.Generator,
                           margin: float):
     """The sampler's starting poses for clouds ``(B, N, 3)``: ``n`` grasp centres uniform in each

@@ -23,7 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from cgdf.diffusion.langevin import LangevinSchedule, StepState, initial_grasps_around, langevin
+from cgdf.diffusion.langevin import (START_MARGIN, LangevinSchedule, StepState,
+                                     initial_grasps_around, langevin)
 from cgdf.diffusion.schedule import K_MIN, sigma
 from cgdf.diffusion.score import tangent_gradient
 from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
@@ -38,7 +39,7 @@ class SamplerConfig:
     guidance: str = "part"
     schedule: LangevinSchedule = LangevinSchedule()
     seed: int = 0
-    margin: float = 0.05
+    margin: float = START_MARGIN
     """Start centres in the object's box grown by this much (m)."""
 
     def __post_init__(self) -> None:

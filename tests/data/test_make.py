@@ -147,6 +147,42 @@ def test_torch_dataset_is_deterministic_and_caches_geometry(dataset_dir):
     assert batch["grasps"].shape == (2, 16, 4, 4)
 
 
+def _load_with_the_rename_held(root, barrier) -> None:
+    """Loads object 0 with a cold cache, holding its final rename until the other process has
+    written its cache file too (the torchrun race: every rank fills the same cache at once)."""
+    import os
+
+    rename = os.replace
+
+    def held(src, dst):
+        barrier.wait(timeout=120)
+        rename(src, dst)
+
+    os.replace = held  # this child process only
+    GraspDataset(root, "all", config=SMALL, seed=9)[0]  # seed 9: a key no other test uses
+
+
+def test_two_processes_can_fill_the_same_cache_at_once(dataset_dir):
+    import multiprocessing
+
+    out, _, _ = dataset_dir
+    spawn = multiprocessing.get_context("spawn")
+    barrier = spawn.Barrier(2)
+    children = [spawn.Process(target=_load_with_the_rename_held, args=(out, barrier))
+                for _ in range(2)]
+    for child in children:
+        child.start()
+    for child in children:
+        child.join(timeout=300)
+    assert [child.exitcode for child in children] == [0, 0]
+    name = GraspDataset(out, "all", config=SMALL).names[0]
+    assert len(list((out / "cache").glob(f"{name}-*.npz"))) >= 1
+    assert not list((out / "cache").glob("*.part.npz"))  # no temporary file left behind
+    cached = GraspDataset(out, "all", config=SMALL, seed=9)
+    torch.testing.assert_close(cached[0]["points"], GraspDataset(
+        out, "all", config=SMALL, seed=9, cache=False)[0]["points"])
+
+
 def test_hard_negatives_are_near_misses_rotated_with_the_item(dataset_dir):
     from cgdf.eval.grasp_checks import check_grasps
 

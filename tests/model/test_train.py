@@ -17,7 +17,7 @@ import torch
 from cgdf.checkpoint import CheckpointError, data_fingerprint, load_model, read_checkpoint
 from cgdf.model import GraspEnergyModel
 from cgdf.runlog.json_log import read_json_log
-from cgdf.train import TrainConfig, Trainer, lr_factor
+from cgdf.train import TrainConfig, Trainer, lr_factor, rank_device
 from tests.model.conftest import TINY
 
 QUICK = TrainConfig(steps=4, batch_objects=2, grasps_per_object=8, cloud_points=256,
@@ -154,35 +154,104 @@ def test_bad_train_configs_are_rejected():
 
 
 GLOO_SCRIPT = textwrap.dedent("""
+    import json
+    import os
     import sys
+    from pathlib import Path
     from dataclasses import replace
     from cgdf.train import Trainer
     from tests.model.conftest import TINY
-    from tests.model.test_train import QUICK
-    Trainer(sys.argv[1], sys.argv[2], TINY, replace(QUICK, steps=3)).run(progress=False)
+    from tests.model import test_train
+    config = replace(getattr(test_train, sys.argv[3]), steps=3)
+    rank = int(os.environ["RANK"])
+    if len(sys.argv) > 4:  # per-rank time limits in minutes, as if the ranks' clocks disagreed
+        config = replace(config, max_minutes=json.loads(sys.argv[4])[rank])
+    trainer = Trainer(sys.argv[1], sys.argv[2], TINY, config)
+    mined = []  # the objects this rank samples on, per mining round
+    if trainer.miner is not None:
+        mine = trainer.miner.mine
+        def recorded(model, items, step):
+            mined.append([int(item["index"]) for item in items])
+            return mine(model, items, step)
+        trainer.miner.mine = recorded
+    trainer.run(progress=False)
+    out = Path(sys.argv[2]) / f"mined_by_rank_{trainer.dist.rank}.json"
+    out.write_text(json.dumps(mined))
 """)
 
 
-def test_two_gloo_processes_take_the_same_steps_as_one(tiny_data, tmp_path):
-    script = tmp_path / "train_tiny.py"
+def _run_gloo(data: Path, out: Path, config_name: str, port: int, *limits: float) -> Path:
+    """Runs the module-level config ``config_name`` for 3 steps as 2 gloo processes (with
+    per-rank ``limits`` on the minutes, when given); returns the run directory."""
+    script = out / "train_tiny.py"
     script.write_text(GLOO_SCRIPT)
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2]),
            "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
-           "--master_port", "29517", str(script), str(tiny_data), str(tmp_path / "gloo")]
+           "--master_port", str(port), str(script), str(data), str(out / "gloo"), config_name]
+    cmd += [json.dumps(list(limits))] if limits else []
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    Trainer(tiny_data, tmp_path / "single", TINY, replace(QUICK, steps=3)).run(progress=False)
-    a, b = _state(tmp_path / "gloo" / "model.pt"), _state(tmp_path / "single" / "model.pt")
+    return out / "gloo"
+
+
+def _gloo_and_single(data: Path, out: Path, config_name: str, port: int) -> tuple[Path, Path]:
+    """The same 3 steps as 2 gloo processes and as one; returns the two run directories."""
+    gloo = _run_gloo(data, out, config_name, port)
+    config = replace(globals()[config_name], steps=3)
+    Trainer(data, out / "single", TINY, config).run(progress=False)
+    return gloo, out / "single"
+
+
+def _assert_same_steps(gloo: Path, single: Path) -> None:
+    a, b = _state(gloo / "model.pt"), _state(single / "model.pt")
     # The energy is defined up to a constant, so the head's output bias gets only roundoff
     # gradients (~1e-10), which Adam turns into steps of a few percent of lr, of either sign.
     offset = f"head.{len(GraspEnergyModel.from_config(TINY).head) - 1}.bias"
     assert offset in a
     assert all(torch.allclose(a[k], b[k], atol=1e-5, rtol=1e-4) for k in a if k != offset)
-    losses_gloo = read_json_log(tmp_path / "gloo" / "train.mcap")["/train"]
-    losses_single = read_json_log(tmp_path / "single" / "train.mcap")["/train"]
-    assert [r["total"] for r in losses_gloo] == pytest.approx([r["total"] for r in losses_single],
-                                                              rel=1e-4)
+    losses_gloo = read_json_log(gloo / "train.mcap")["/train"]
+    losses_single = read_json_log(single / "train.mcap")["/train"]
+    assert [r.keys() for r in losses_gloo] == [r.keys() for r in losses_single]
+    for key in ("total", "negative", "mined_success", "mined_colliding"):
+        values = [r[key] for r in losses_single if key in r]
+        assert [r[key] for r in losses_gloo if key in r] == pytest.approx(values, rel=1e-4), key
+
+
+def test_two_gloo_processes_take_the_same_steps_as_one(tiny_data, tmp_path):
+    _assert_same_steps(*_gloo_and_single(tiny_data, tmp_path, "QUICK", 29517))
+
+
+def test_two_gloo_processes_share_the_mining_and_hold_the_same_pools_as_one(tiny_data, tmp_path):
+    import numpy as np
+
+    config = "MINING_RANDOM"  # each rank mines one of the step's two objects
+    gloo, single = _gloo_and_single(tiny_data, tmp_path, config, 29518)
+    _assert_same_steps(gloo, single)
+    by_rank = [json.loads((gloo / f"mined_by_rank_{r}.json").read_text()) for r in (0, 1)]
+    assert [len(rounds) for rounds in by_rank] == [2, 2]  # steps 0 and 2
+    for a, b in zip(*by_rank):
+        assert len(a) == len(b) == 1 and sorted(a + b) == [0, 1]  # half the sampling each
+    pools_gloo = read_checkpoint(gloo / "last.pt")["mined"]
+    pools_single = read_checkpoint(single / "last.pt")["mined"]
+    assert len(pools_single["poses"]) == 2  # both objects were mined and have failures
+    assert pools_gloo["poses"].keys() == pools_single["poses"].keys()
+    for i, poses in pools_single["poses"].items():
+        assert np.allclose(pools_gloo["poses"][i].numpy(), poses.numpy(), atol=1e-4)
+        assert torch.equal(pools_gloo["colliding"][i], pools_single["colliding"][i])
+
+
+def test_gloo_processes_stop_together_when_one_runs_out_of_time(tiny_data, tmp_path):
+    # Rank 0's limit is over after the first step, rank 1's never: both must stop there (a rank
+    # that went on alone would fail or wait in the next all-reduce).
+    gloo = _run_gloo(tiny_data, tmp_path, "QUICK", 29519, 1e-9, 1e9)
+    assert read_checkpoint(gloo / "model.pt")["step"] == 1
+
+
+def test_a_bare_cuda_device_means_each_ranks_own_gpu():
+    assert rank_device(torch.device("cuda"), 3) == torch.device("cuda", 3)
+    assert rank_device(torch.device("cuda:1"), 3) == torch.device("cuda", 1)  # explicit: kept
+    assert rank_device(torch.device("cpu"), 3) == torch.device("cpu")
 
 
 def test_train_and_model_quality_commands(tiny_data, tmp_path, capsys):
@@ -228,6 +297,7 @@ def test_train_command_reports_bad_input(tmp_path, capsys):
 
 MINING = replace(QUICK, negatives_per_object=6, mined_negatives=4, mine_every=2, mine_grasps=6,
                  mine_steps=3, mine_fit_steps=2)
+MINING_RANDOM = replace(MINING, random_negatives=1)
 
 
 def test_mining_resumes_exactly_and_logs_the_sample_success(tiny_data, tmp_path):
