@@ -3,8 +3,9 @@ periodic validation, MCAP loss logs and checkpoints that resume exactly.
 
 Every random choice of step ``s`` (which objects, their subsamples and rotation, the noise) is a
 function of ``(seed, s)``, so a resumed run takes the same next step as one never stopped.
-Data parallel under ``torchrun``: each rank takes its share of the step's objects and the
-gradients are averaged with ``torch.distributed.all_reduce`` (gloo on CPU, nccl on GPU).
+Data parallel under ``torchrun``: each rank takes its share of the step's objects (for the
+losses and for mining) and the gradients are averaged with ``torch.distributed.all_reduce`` (gloo
+on CPU, nccl on GPU); the mined pools are exchanged, so every rank holds all of them.
 """
 
 from __future__ import annotations
