@@ -160,6 +160,11 @@ class _Distributed:
         self.rank = torch.distributed.get_rank() if self.enabled else 0
         self.world = torch.distributed.get_world_size() if self.enabled else 1
 
+    @property
+    def part(self) -> slice:
+        """This rank's share of a step's objects (for its losses and its mining)."""
+        return slice(self.rank, None, self.world)
+
     def average_gradients(self, model: torch.nn.Module) -> None:
         if not self.enabled:
             return
@@ -287,7 +292,7 @@ class Trainer:
         k, z = draw_noise(len(items), self.config.grasps_per_object, generator, self.device,
                           self.config.noise_draw)
         if share:
-            part = slice(self.dist.rank, None, self.dist.world)
+            part = self.dist.part
             items, k, z = items[part], k[part], z[part]
         keys = ("points", "sdf_points", "sdf", "grasps") + (("negatives",) if "negatives" in items[0] else ())
         batch = {key: torch.stack([it[key] for it in items]).to(self.device) for key in keys}
@@ -333,9 +338,9 @@ class Trainer:
         """A mining round: each rank samples on its share of the step's objects (the share its
         losses take), then the new pools are exchanged, so every rank holds the same pools as a
         single process would; returns the round's shares of successes and collisions."""
-        share = items[self.dist.rank::self.dist.world]
+        share = items[self.dist.part]
         shares = self.miner.mine(self.model, share, self.step)
-        if self.dist.enabled:
+        if self.dist.enabled:  # one process already holds every pool it mined
             mined = [int(item["index"]) for item in share]
             for pools in self.dist.gather(self.miner.export(mined)):
                 self.miner.merge(pools)

@@ -175,7 +175,7 @@ GLOO_SCRIPT = textwrap.dedent("""
             return mine(model, items, step)
         trainer.miner.mine = recorded
     trainer.run(progress=False)
-    out = Path(sys.argv[2]) / f"mined_by_rank_{trainer.dist.rank}.json"
+    out = Path(sys.argv[2]) / f"mined_by_rank_{rank}.json"
     out.write_text(json.dumps(mined))
 """)
 
