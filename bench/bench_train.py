@@ -9,12 +9,15 @@ Run by hand (never part of the tests): ``python bench/bench_train.py [--data DIR
    forward and one first-order backward, no graph kept).
 4. Mined training (the shipped fine-tune's negatives, a mining round every 4 steps), seconds
    per step in one process against two ``torchrun`` processes (gloo), one thread each.
+5. The encoder alone: forward and backward on 2 clouds of 1000 points (one ``torchrun`` rank's
+   share of a step), the largest part of a training step's arithmetic.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -71,6 +74,21 @@ def evaluations_per_second(config_name: str, device: str, repeats: int) -> float
         energy_and_score(model, latent, centers, rotations, k)
     sync(device)
     return repeats * 300 / (time.perf_counter() - t)
+
+
+def encoder_seconds(config_name: str, device: str, repeats: int) -> float:
+    """Median seconds of one forward and backward of the encoder on 2 clouds."""
+    model = GraspEnergyModel.from_config(preset(config_name)).to(device).train()
+    g = torch.Generator().manual_seed(0)
+    clouds = ((torch.rand(2, 1000, 3, generator=g) - 0.5) * 0.8).to(device)
+    times = []
+    for _ in range(repeats + 1):  # the first is a warm-up
+        sync(device)
+        t = time.perf_counter()
+        (model.encode(clouds).features ** 2).sum().backward()
+        sync(device)
+        times.append(time.perf_counter() - t)
+    return statistics.median(times[1:])
 
 
 MINED = dict(negatives_per_object=36, mined_negatives=32, mined_colliding=0.75,
@@ -151,6 +169,11 @@ def main() -> None:
         two = mined_seconds_per_step(args.data, 2, steps)
         print(f"  1 process {one:.3f} s/step   2 torchrun processes {two:.3f} s/step   "
               f"speed-up {one / two:4.2f}x")
+
+    print("5. encoder forward + backward, 2 clouds of 1000 points (median)")
+    small = encoder_seconds("small", args.device, 10)
+    paper = encoder_seconds("paper", args.device, 3)
+    print(f"  small {small * 1e3:7.1f} ms   paper {paper * 1e3:7.1f} ms   ratio {paper / small:5.1f}x")
 
 
 if __name__ == "__main__":

@@ -135,7 +135,7 @@ def sdf_loss(model: GraspEnergyModel, latent: ShapeLatent, points: torch.Tensor,
     """L1 between predicted and true signed distances, both clipped to ±``sdf_clip``, in units of
     the clip (so 1.0 is the largest possible error per point)."""
     clip = model.config.sdf_clip
-    pred = model.sdf(latent, points).clamp(-clip, clip)
+    pred = model.sdf(latent, points, second_order=False).clamp(-clip, clip)
     return (pred - sdf.clamp(-clip, clip)).abs().mean() / clip
 
 
@@ -150,7 +150,7 @@ def contrast_loss(model: GraspEnergyModel, latent: ShapeLatent, good: torch.Tens
     n = min(good.shape[1], m)
     poses = torch.cat([good[:, :n], negatives], dim=1)
     k = torch.full(poses.shape[:2], K_MIN, device=poses.device)
-    e = model.energy(latent, poses, k)
+    e = model.energy(latent, poses, k, second_order=False)
     if model.config.energy_scaling == "sigma":
         # Compare the head's outputs: the scaled energy is 31× steeper at k_min, and a margin
         # that steep swamps the other losses (a tiny model's energy went flat with it).

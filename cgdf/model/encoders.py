@@ -10,12 +10,16 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cgdf.model.planes import UNet, cell_index, gather_from_planes, scatter_to_planes
-from cgdf.model.vn import VNLeakyReLU, VNLinear, VNResnetBlock, graph_feature
+from cgdf.model.planes import UNet, cell_index, local_max_pool, scatter_to_planes
+from cgdf.model.vn import (VNLeakyReLU, VNLinear, VNResnetBlock, edge_linear_relu_mean,
+                          edge_vectors)
 
 
 class _VNTrunk(nn.Module):
-    """kNN edge features → VN linear + activation → mean over neighbours → VN linear."""
+    """kNN edge features → VN linear + activation → mean over neighbours → VN linear.
+
+    ``edge`` and ``edge_act`` hold the first two layers' weights; their product is computed by
+    :func:`~cgdf.model.vn.edge_linear_relu_mean` without forming the per-edge features."""
 
     def __init__(self, hidden: int, k: int) -> None:
         super().__init__()
@@ -25,8 +29,9 @@ class _VNTrunk(nn.Module):
         self.lift = VNLinear(hidden, 2 * hidden)
 
     def forward(self, coords: torch.Tensor) -> torch.Tensor:
-        edge = self.edge_act(self.edge(graph_feature(coords, self.k)))  # (B, H, 3, N, k)
-        return self.lift(edge.mean(dim=-1))  # (B, 2H, 3, N)
+        edge = edge_linear_relu_mean(edge_vectors(coords, self.k), self.edge.weight,
+                                     self.edge_act.direction.weight, self.edge_act.slope)
+        return self.lift(edge)  # (B, 2H, 3, N)
 
 
 class TriPlaneEncoder(nn.Module):
@@ -63,8 +68,7 @@ class TriPlaneEncoder(nn.Module):
 
     def _local_max(self, x: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
         b, c, _, n = x.shape
-        pooled = scatter_to_planes(x.reshape(b, c * 3, n), cells, self.resolution, "amax")
-        return gather_from_planes(pooled, cells).reshape(b, c, 3, n)
+        return local_max_pool(x.reshape(b, c * 3, n), cells, self.resolution).reshape(b, c, 3, n)
 
 
 class GlobalEncoder(nn.Module):

@@ -163,9 +163,14 @@ class GraspEnergyModel(nn.Module):
 
     # --- per-point features -----------------------------------------------------------
 
-    def point_features(self, latent: ShapeLatent, points: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    def point_features(self, latent: ShapeLatent, points: torch.Tensor, k: torch.Tensor, *,
+                       second_order: bool | None = None) -> torch.Tensor:
         """MLP outputs ``(C·B, M, point_features)`` at points ``(B, M, 3)`` (m), with one time
         ``k (B, G)`` per run of ``M / G`` consecutive points.
+
+        ``second_order``: whether the outputs will be differentiated twice (the score loss
+        differentiates the score); the planes are then read by the slower sampler that allows
+        it. ``None`` means "in training mode"; losses on the values alone pass ``False``.
 
         ``latent`` may hold ``C`` contexts per batch row (its batch ``C·B``, context-major): each
         reads the same points, so they must share one frame centre (encode parts with the full
@@ -183,36 +188,42 @@ class GraspEnergyModel(nn.Module):
         coords = self.to_net(points, center)
         reads = coords.repeat(contexts, 1, 1) if contexts > 1 else coords
         if latent.features.ndim == 5:
-            lat = sample_planes(latent.features, reads, double_backward=self.training)
+            second_order = self.training if second_order is None else second_order
+            lat = sample_planes(latent.features, reads, double_backward=second_order)
         else:
             lat = global_invariants(latent.features, reads)
         return self.mlp(lat, coords, k)
 
-    def sdf(self, latent: ShapeLatent, points: torch.Tensor) -> torch.Tensor:
+    def sdf(self, latent: ShapeLatent, points: torch.Tensor, *,
+            second_order: bool | None = None) -> torch.Tensor:
         """Predicted signed distance ``(B, M)`` (m), read at the smallest noise level."""
         k = points.new_zeros(points.shape[:2])  # one time per point
-        return self.point_features(latent, points, k)[..., 0] * self.config.sdf_clip
+        features = self.point_features(latent, points, k, second_order=second_order)
+        return features[..., 0] * self.config.sdf_clip
 
     # --- energy -------------------------------------------------------------------------
 
     def energy_at(self, latent: ShapeLatent, centers: torch.Tensor, rotations: torch.Tensor,
-                  k: torch.Tensor) -> torch.Tensor:
+                  k: torch.Tensor, *, second_order: bool | None = None) -> torch.Tensor:
         """Energy ``(C·B, G)`` of grasps given by their grasp centres ``(B, G, 3)`` (m) and
         rotations ``(B, G, 3, 3)`` at diffusion times ``k (B, G)``, in each of the ``C`` contexts
-        of ``latent`` (batch ``C·B``; usually ``C = 1``, see :meth:`point_features`)."""
+        of ``latent`` (batch ``C·B``; usually ``C = 1``, see :meth:`point_features`, also for
+        ``second_order``)."""
         b, g = centers.shape[:2]
         q = self.config.n_points
         points = centers.unsqueeze(2) + torch.einsum("bgij,qj->bgqi", rotations, self.query_offsets)
-        feats = self.point_features(latent, points.reshape(b, g * q, 3), k)
+        feats = self.point_features(latent, points.reshape(b, g * q, 3), k,
+                                    second_order=second_order)
         e = self.head(feats.reshape(feats.shape[0], g, -1)).squeeze(-1)
         if self.config.energy_scaling == "sigma":
             e = e / sigma(k).repeat(e.shape[0] // b, 1)
         return e
 
-    def energy(self, latent: ShapeLatent, poses: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    def energy(self, latent: ShapeLatent, poses: torch.Tensor, k: torch.Tensor, *,
+               second_order: bool | None = None) -> torch.Tensor:
         """Energy ``(B, G)`` of gripper poses ``(B, G, 4, 4)`` (object frame, m)."""
         centers, rotations = pose_to_center_rotation(poses, self.grasp_center)
-        return self.energy_at(latent, centers, rotations, k)
+        return self.energy_at(latent, centers, rotations, k, second_order=second_order)
 
 
 def invariant_dim(c_dim: int) -> int:

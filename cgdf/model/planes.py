@@ -33,11 +33,40 @@ def scatter_to_planes(features: torch.Tensor, cells: torch.Tensor, resolution: i
     return out.scatter_reduce(3, index, src, reduce=reduce, include_self=False)
 
 
-def gather_from_planes(planes: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
-    """The cell feature of each point, summed over planes: ``(B, 3, C, R*R) -> (B, C, N)``."""
-    b, _, c, _ = planes.shape
-    index = cells.unsqueeze(2).expand(b, 3, c, cells.shape[-1])
-    return torch.gather(planes, 3, index).sum(dim=1)
+def local_max_pool(features: torch.Tensor, cells: torch.Tensor, resolution: int) -> torch.Tensor:
+    """Each point's feature ``(B, C, N)`` replaced by the max over the points sharing its cell,
+    summed over the three planes (``cells`` from :func:`cell_index`)."""
+    return _LocalMaxPool.apply(features, cells, resolution)
+
+
+class _LocalMaxPool(torch.autograd.Function):
+    """:func:`local_max_pool` with a hand-written backward: autograd's for ``scatter_reduce``
+    (amax) rebuilds the winner masks and tie counts from scratch and took a seventh of the
+    encoder's time. The gradient is autograd's, ties split evenly; the encoder is never
+    differentiated twice (the score's graph starts at the planes), so no double backward."""
+
+    @staticmethod
+    def forward(ctx, features: torch.Tensor, cells: torch.Tensor, resolution: int) -> torch.Tensor:
+        b, c, n = features.shape
+        index = cells.unsqueeze(2).expand(b, 3, c, n)
+        pooled = scatter_to_planes(features, cells, resolution, "amax")
+        at_points = torch.gather(pooled, 3, index)  # (B, 3, C, N)
+        if ctx.needs_input_grad[0]:
+            # Each point's share of its cell's gradient: 1 for the cell's max, 1/t for t ties.
+            winners = (at_points == features.unsqueeze(1)).to(features.dtype)
+            ties = torch.zeros_like(pooled).scatter_add_(3, index, winners)
+            ctx.save_for_backward(index, winners / torch.gather(ties, 3, index))
+            ctx.cells = pooled.shape[-1]
+        return at_points.sum(dim=1)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        index, share = ctx.saved_tensors
+        b, _, c, n = index.shape
+        per_cell = grad.new_zeros(b, 3, c, ctx.cells).scatter_add_(
+            3, index, grad.unsqueeze(1).expand(b, 3, c, n))
+        return (torch.gather(per_cell, 3, index) * share).sum(dim=1), None, None
 
 
 def sample_planes(planes: torch.Tensor, coords: torch.Tensor, *,
@@ -46,10 +75,11 @@ def sample_planes(planes: torch.Tensor, coords: torch.Tensor, *,
     ``(B, M, C)``, summed over the three planes.
 
     Corners sit at cell centres (``align_corners=False``) and coordinates are clamped to the box.
-    With ``double_backward`` (training: the score loss differentiates the score) this is written
-    with gathers and explicit weights, because ``F.grid_sample`` has no double backward; without
-    it (sampling needs first derivatives only) the same values come from ``F.grid_sample``,
-    which is several times faster.
+    With ``double_backward`` (the score loss differentiates the score) this is written with
+    gathers and explicit weights: torch 2.15's ``F.grid_sample`` has a double backward too, but
+    the score loss on 2 objects took 65 ms with it against 53 ms with this. Without it (first
+    derivatives only: sampling, the SDF and contrast losses) the same values come from
+    ``F.grid_sample``, which is faster there.
     """
     if not double_backward:
         return _grid_sample_planes(planes, coords)

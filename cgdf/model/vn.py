@@ -18,7 +18,11 @@ class VNLinear(nn.Module):
         nn.init.kaiming_uniform_(self.weight, a=5**0.5)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.einsum("oc,bc...->bo...", self.weight, x)
+        # One bmm on the (B, C_in, L) view: an einsum or a broadcast matmul makes transposed
+        # copies of x and of the output, which cost more than the product itself.
+        b, c = x.shape[:2]
+        out = torch.bmm(self.weight.expand(b, -1, -1), x.reshape(b, c, -1))
+        return out.reshape(b, self.weight.shape[0], *x.shape[2:])
 
 
 class VNLeakyReLU(nn.Module):
@@ -31,12 +35,13 @@ class VNLeakyReLU(nn.Module):
         self.slope = slope
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        # slope·x + (1 − slope)·(x, or x minus its component along d where x·d < 0), written as
+        # one correction whose coefficient has a third of the elements: half the full-size
+        # elementwise ops, which dominate the encoder's time.
         d = self.direction(x)
         dot = (x * d).sum(dim=2, keepdim=True)
         d_sq = (d * d).sum(dim=2, keepdim=True)
-        projected = x - (dot / (d_sq + EPS)) * d
-        rectified = torch.where(dot >= 0, x, projected)
-        return self.slope * x + (1 - self.slope) * rectified
+        return x - ((1 - self.slope) * dot.clamp(max=0) / (d_sq + EPS)) * d
 
 
 class VNResnetBlock(nn.Module):
@@ -62,12 +67,34 @@ def knn(points: torch.Tensor, k: int) -> torch.Tensor:
     return d.topk(min(k, points.shape[1]), dim=-1, largest=False).indices
 
 
-def graph_feature(points: torch.Tensor, k: int) -> torch.Tensor:
-    """Rotation-equivariant edge features ``(B, 3, 3, N, k)``: for each point ``x_i`` and
-    neighbour ``x_j`` the vectors ``x_j - x_i``, ``x_i`` and ``x_j × x_i``."""
+def edge_vectors(points: torch.Tensor, k: int) -> torch.Tensor:
+    """Rotation-equivariant edge vectors ``(B, N, k, 3, 3)``: for each point ``x_i`` and
+    neighbour ``x_j`` the vectors ``x_j - x_i``, ``x_i`` and ``x_j × x_i`` (the channels,
+    second-last axis), as the vector-neuron DGCNN's edge features."""
     b, n, _ = points.shape
     idx = knn(points, k) + (torch.arange(b, device=points.device) * n).view(b, 1, 1)
     neighbours = points.reshape(b * n, 3)[idx]  # (B, N, k, 3)
     centre = points.unsqueeze(2).expand_as(neighbours)
-    edge = torch.stack([neighbours - centre, centre, torch.cross(neighbours, centre, dim=-1)], dim=1)
-    return edge.permute(0, 1, 4, 2, 3)  # (B, 3 channels, 3, N, k)
+    return torch.stack([neighbours - centre, centre, torch.cross(neighbours, centre, dim=-1)], dim=3)
+
+
+def edge_linear_relu_mean(edges: torch.Tensor, weight: torch.Tensor, direction: torch.Tensor,
+                          slope: float) -> torch.Tensor:
+    """``mean over neighbours of VNLeakyReLU(W f)`` for edge vectors ``f (B, N, k, C, 3)``,
+    ``weight W (H, C)`` and the activation's ``direction U (H, H)`` → ``(B, H, 3, N)``.
+
+    The same value as building ``x = W f`` and ``d = U x`` — both ``(B, H, 3, N, k)``, the
+    largest tensors of the model — without forming either: with ``V = U W`` and the Gram
+    matrices ``G = f fᵀ`` of the ``C`` edge vectors, ``x·d = Σ W_c V_c' G_cc'`` and
+    ``|d|² = Σ V_c V_c' G_cc'`` per channel, and the mean of ``x − κ d`` over neighbours is
+    ``W·mean(f) − V·mean(κ f)``."""
+    b, n, k, c, _ = edges.shape
+    h = weight.shape[0]
+    v = direction @ weight  # (H, C)
+    gram = (edges @ edges.transpose(-1, -2)).reshape(b, n, k, c * c)
+    dot = gram @ (weight.unsqueeze(2) * v.unsqueeze(1)).reshape(h, c * c).T  # (B, N, k, H)
+    d_sq = gram @ (v.unsqueeze(2) * v.unsqueeze(1)).reshape(h, c * c).T
+    kappa = (1 - slope) * dot.clamp(max=0) / (d_sq + EPS)
+    kappa_f = (kappa.transpose(-1, -2) @ edges.reshape(b, n, k, c * 3)) / k  # (B, N, H, C·3)
+    out = weight @ edges.mean(dim=2) - (v.unsqueeze(-1) * kappa_f.reshape(b, n, h, c, 3)).sum(3)
+    return out.permute(0, 2, 3, 1)  # (B, H, 3, N)

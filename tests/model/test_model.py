@@ -14,8 +14,9 @@ from cgdf.diffusion.score import (K_MIN, contrast_loss, denoising_loss, draw_noi
                                   energy_and_score, hat, k_of_sigma, random_rotations, sigma,
                                   so3_exp)
 from cgdf.model import GraspEnergyModel, ShapeLatent, preset
-from cgdf.model.planes import sample_planes
-from cgdf.model.vn import VNLeakyReLU, VNLinear, VNResnetBlock
+from cgdf.model.planes import cell_index, local_max_pool, sample_planes, scatter_to_planes
+from cgdf.model.vn import (VNLeakyReLU, VNLinear, VNResnetBlock, edge_linear_relu_mean,
+                           edge_vectors)
 from tests.model.conftest import TINY
 
 
@@ -56,6 +57,77 @@ def test_vector_neuron_layers_are_rotation_equivariant():
         assert torch.allclose(layer(rotate(x)), rotate(layer(x)), atol=1e-5), type(layer).__name__
 
 
+def _textbook_leaky_relu(x, d, slope):
+    """The vector-neuron leaky ReLU as first written: rectify where x·d < 0, then blend."""
+    dot = (x * d).sum(dim=2, keepdim=True)
+    projected = x - dot / ((d * d).sum(dim=2, keepdim=True) + 1e-6) * d
+    return slope * x + (1 - slope) * torch.where(dot >= 0, x, projected)
+
+
+@pytest.mark.parametrize("slope", [0.0, 0.2])
+def test_vn_leaky_relu_is_the_textbook_form(slope):
+    torch.manual_seed(0)
+    layer = VNLeakyReLU(6, slope).double()
+    x = torch.randn(2, 6, 3, 50, dtype=torch.float64)
+    expected = _textbook_leaky_relu(x, layer.direction(x), slope)
+    assert ((x * layer.direction(x)).sum(dim=2) < 0).any()  # both branches are exercised
+    assert torch.allclose(layer(x), expected, atol=1e-12)
+
+
+def test_edge_vectors_are_the_offsets_centres_and_cross_products_of_the_nearest_points():
+    points = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [0, 3, 0], [0, 0, 0.5]]])
+    edges = edge_vectors(points, 2)  # (1, 4, 2, 3, 3)
+    assert edges.shape == (1, 4, 2, 3, 3)
+    # Point 1's nearest are itself, then the origin (1 away; point 3 is 1.12 away).
+    assert torch.equal(edges[0, 1, 0], torch.stack([torch.zeros(3), points[0, 1], torch.zeros(3)]))
+    assert torch.equal(edges[0, 1, 1, 0], points[0, 0] - points[0, 1])
+    assert torch.equal(edges[0, 3, 1, 2], torch.linalg.cross(points[0, 0], points[0, 3]))
+
+
+@pytest.mark.parametrize("slope", [0.0, 0.2])
+def test_the_trunk_activation_equals_forming_the_edge_features(slope):
+    """``edge_linear_relu_mean`` avoids building ``W f`` and ``U W f``; value and gradients
+    must be those of building them."""
+    g = torch.Generator().manual_seed(0)
+    points = torch.rand(2, 40, 3, dtype=torch.float64, generator=g).requires_grad_()
+    w = torch.randn(8, 3, dtype=torch.float64, generator=g).requires_grad_()
+    u = torch.randn(8, 8, dtype=torch.float64, generator=g).requires_grad_()
+    probe = torch.randn(2, 8, 3, 40, dtype=torch.float64, generator=g)
+    outs, grads = [], []
+    for fast in (True, False):
+        edges = edge_vectors(points, 5)
+        if fast:
+            out = edge_linear_relu_mean(edges, w, u, slope)
+        else:
+            x = torch.einsum("hc,bnkcj->bhjnk", w, edges)
+            out = _textbook_leaky_relu(x, torch.einsum("gh,bhjnk->bgjnk", u, x), slope).mean(-1)
+        outs.append(out)
+        grads.append(torch.autograd.grad((out * probe).sum(), (points, w, u)))
+    assert torch.allclose(outs[0], outs[1], atol=1e-12)
+    for a, b in zip(*grads):
+        assert torch.allclose(a, b, atol=1e-10)
+
+
+def test_local_max_pool_matches_autograd_also_at_ties():
+    g = torch.Generator().manual_seed(0)
+    coords = torch.rand(1, 30, 3, dtype=torch.float64, generator=g) * 2 - 1
+    coords[0, 1] = coords[0, 0]  # a duplicate point: its features tie with point 0's
+    cells = cell_index(coords, 3)  # a coarse grid, so cells hold several points
+    features = torch.randn(1, 4, 30, dtype=torch.float64, generator=g)
+    features[..., 1] = features[..., 0]
+    features.requires_grad_()
+    probe = torch.randn(1, 4, 30, dtype=torch.float64, generator=g)
+    pooled = scatter_to_planes(features, cells, 3, "amax")  # autograd's backward: ties split
+    index = cells.unsqueeze(2).expand(1, 3, 4, 30)
+    expected = torch.gather(pooled, 3, index).sum(dim=1)
+    (grad_expected,) = torch.autograd.grad((expected * probe).sum(), features)
+    out = local_max_pool(features, cells, 3)
+    (grad,) = torch.autograd.grad((out * probe).sum(), features)
+    assert torch.allclose(out, expected, atol=1e-12)
+    assert torch.allclose(grad, grad_expected, atol=1e-12)
+    assert grad[..., 0].abs().sum() > 0 and torch.allclose(grad[..., 0], grad[..., 1])
+
+
 def test_plane_sampler_supports_double_backward():
     g = torch.Generator().manual_seed(0)
     planes = torch.randn(1, 3, 2, 5, 5, dtype=torch.float64, generator=g, requires_grad=True)
@@ -77,6 +149,43 @@ def test_the_fast_sampler_matches_the_double_backward_one():
         grads.append(grad)
     assert torch.allclose(values[0], values[1], atol=1e-12)
     assert torch.allclose(grads[0], grads[1], atol=1e-10)
+
+
+def test_first_order_reads_give_the_training_values_and_gradients():
+    """The SDF and contrast losses read the planes with the first-order sampler in training; the
+    values and weight gradients must be the double-backward sampler's."""
+    torch.manual_seed(0)
+    model = GraspEnergyModel.from_config(TINY).train()
+    cloud = _cloud(b=1)
+    poses = torch.eye(4).repeat(1, 4, 1, 1)
+    poses[..., :3, 3] = cloud[:, :4] + 0.01
+    results = []
+    for second_order in (True, False):
+        model.zero_grad()
+        latent = model.encode(cloud)
+        value = (model.sdf(latent, cloud[:, :9], second_order=second_order).sum()
+                 + model.energy(latent, poses, torch.full((1, 4), K_MIN),
+                                second_order=second_order).sum())
+        value.backward()
+        results.append((value.detach(), [p.grad.clone() for p in model.parameters()]))
+    assert torch.allclose(results[0][0], results[1][0], atol=1e-5)
+    for a, b in zip(results[0][1], results[1][1]):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-6)
+    # ...and the flag picks the sampler: grid_sample for first order, gathers otherwise.
+    for second_order, expected in ((False, True), (True, False)):
+        sdf = model.sdf(model.encode(cloud), cloud[:, :9], second_order=second_order)
+        assert ("GridSampler2DBackward0" in _graph_nodes(sdf)) == expected
+
+
+def _graph_nodes(t: torch.Tensor) -> set[str]:
+    """Names of the autograd nodes behind ``t``."""
+    visited, todo = {}, [t.grad_fn]
+    while todo:
+        node = todo.pop()
+        if node is not None and id(node) not in visited:
+            visited[id(node)] = node.name()
+            todo.extend(n for n, _ in node.next_functions)
+    return set(visited.values())
 
 
 def test_plane_sampler_interpolates_cell_centres():
