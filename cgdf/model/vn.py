@@ -93,7 +93,9 @@ def edge_linear_relu_mean(edges: torch.Tensor, weight: torch.Tensor, direction: 
     v = direction @ weight  # (H, C)
     gram = (edges @ edges.transpose(-1, -2)).reshape(b, n, k, c * c)
     dot = gram @ (weight.unsqueeze(2) * v.unsqueeze(1)).reshape(h, c * c).T  # (B, N, k, H)
-    d_sq = gram @ (v.unsqueeze(2) * v.unsqueeze(1)).reshape(h, c * c).T
+    # |d|² from the Gram form can round below 0 where d nearly vanishes (measured on the
+    # shipped model: errors of 1e-7, never negative); the clamp keeps the denominator ≥ EPS.
+    d_sq = (gram @ (v.unsqueeze(2) * v.unsqueeze(1)).reshape(h, c * c).T).clamp(min=0)
     kappa = (1 - slope) * dot.clamp(max=0) / (d_sq + EPS)
     kappa_f = (kappa.transpose(-1, -2) @ edges.reshape(b, n, k, c * 3)) / k  # (B, N, H, C·3)
     out = weight @ edges.mean(dim=2) - (v.unsqueeze(-1) * kappa_f.reshape(b, n, h, c, 3)).sum(3)
