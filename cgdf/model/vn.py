@@ -41,7 +41,12 @@ class VNLeakyReLU(nn.Module):
         d = self.direction(x)
         dot = (x * d).sum(dim=2, keepdim=True)
         d_sq = (d * d).sum(dim=2, keepdim=True)
-        return x - ((1 - self.slope) * dot.clamp(max=0) / (d_sq + EPS)) * d
+        return x - rectifier(dot, d_sq, self.slope) * d
+
+
+def rectifier(dot: torch.Tensor, d_sq: torch.Tensor, slope: float) -> torch.Tensor:
+    """The leaky ReLU's coefficient ``κ`` (output ``x − κ d``) from ``x·d`` and ``|d|²``."""
+    return (1 - slope) * dot.clamp(max=0) / (d_sq + EPS)
 
 
 class VNResnetBlock(nn.Module):
@@ -96,7 +101,7 @@ def edge_linear_relu_mean(edges: torch.Tensor, weight: torch.Tensor, direction: 
     # |d|² from the Gram form can round below 0 where d nearly vanishes (measured on the
     # shipped model: errors of 1e-7, never negative); the clamp keeps the denominator ≥ EPS.
     d_sq = (gram @ (v.unsqueeze(2) * v.unsqueeze(1)).reshape(h, c * c).T).clamp(min=0)
-    kappa = (1 - slope) * dot.clamp(max=0) / (d_sq + EPS)
+    kappa = rectifier(dot, d_sq, slope)
     kappa_f = (kappa.transpose(-1, -2) @ edges.reshape(b, n, k, c * 3)) / k  # (B, N, H, C·3)
     out = weight @ edges.mean(dim=2) - (v.unsqueeze(-1) * kappa_f.reshape(b, n, h, c, 3)).sum(3)
     return out.permute(0, 2, 3, 1)  # (B, H, 3, N)
