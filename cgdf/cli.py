@@ -50,6 +50,17 @@ def _add_eval(sub) -> None:
     ev.set_defaults(func=_eval)
 
 
+def _schedule_arguments(p) -> None:
+    """The Langevin schedule's flags, shared by every command that samples."""
+    p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
+    p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
+    p.add_argument("--fit-step", type=float, default=None,
+                   help="step size of the fit steps (default 1e-2; ~3e-4 for σ-scaled models)")
+    p.add_argument("--noise-scale", type=float, nargs="+", default=None, metavar="SCALE",
+                   help="noise of the annealed steps: one value for a constant (SE3DiF: 0.5), "
+                        "or START END for a linear ramp (default 0.5 0.2)")
+
+
 def _lift_arguments(p) -> None:
     from cgdf.sim.scene import LiftSettings
 
@@ -136,10 +147,7 @@ def _sampling_arguments(p, *, model_required: bool) -> None:
                    help="rank arm sets by summed energy or by force closure of their contacts")
     p.add_argument("--marker-every", type=int, default=1,
                    help="log gripper markers every N steps (exact state is logged every step)")
-    p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
-    p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
-    p.add_argument("--fit-step", type=float, default=None,
-                   help="step size of the fit steps (default 1e-2; ~3e-4 for σ-scaled models)")
+    _schedule_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -201,6 +209,9 @@ def _add_train(sub) -> None:
     train.add_argument("--mined-guided", type=float, default=None,
                        help="share of each mining round's samples drawn part-guided onto a "
                             "random region (default 0: all unconstrained)")
+    train.add_argument("--mine-noise-scale", type=float, default=None,
+                       help="constant noise of the mining sampler's annealed steps (default 0.5, "
+                            "the recipes'; sampling defaults to a ramp from 0.5 to 0.2)")
     train.add_argument("--random-negatives", type=int, default=None,
                        help="of each object's hard negatives, how many are random poses around "
                             "the cloud (default 0)")
@@ -222,8 +233,7 @@ def _add_train(sub) -> None:
     quality.add_argument("--n-grasps", type=int, default=300, help="grasps sampled per object")
     quality.add_argument("--max-objects", type=int, default=None, help="first N objects only")
     quality.add_argument("--seed", type=int, default=0, help="random seed")
-    quality.add_argument("--fit-step", type=float, default=None,
-                         help="step size of the sampler's fit steps (default 1e-2)")
+    _schedule_arguments(quality)
     quality.add_argument("--json", metavar="FILE", help="also write the results as JSON")
     quality.set_defaults(func=_model_quality)
 
@@ -243,6 +253,7 @@ def _train(args: argparse.Namespace) -> int:
         "negatives_per_object": args.negatives, "mined_negatives": args.mined_negatives,
         "mine_every": args.mine_every, "mined_colliding": args.mined_colliding,
         "mined_guided": args.mined_guided, "random_negatives": args.random_negatives,
+        "mine_noise_scale": args.mine_noise_scale,
     }.items() if v is not None}
     config = replace(TrainConfig(), max_minutes=args.max_minutes, **overrides)
     model_flags = [f"--{n.replace('_', '-')}" for n in ("arch", "config", "energy_scaling")
@@ -271,14 +282,15 @@ def _model_quality(args: argparse.Namespace) -> int:
     from cgdf.sampling.cli_run import schedule_from_args
 
     model, _ = load_model(args.model)
-    schedule = schedule_from_args(argparse.Namespace(fit_step=args.fit_step))
+    schedule = schedule_from_args(args)
     result = evaluate_split(model, args.data, args.split, n_grasps=args.n_grasps,
                             max_objects=args.max_objects, seed=args.seed, schedule=schedule,
                             progress=True)
     summary = result.summary()
     print(f"{args.split}: {summary['objects']} objects; success {summary['success']:.1%} "
           f"(lower-energy half {summary['success_low_energy']:.1%}), colliding "
-          f"{summary['colliding']:.1%}, energy AUC {summary['auc']:.3f}")
+          f"{summary['colliding']:.1%}, coverage {summary['coverage']:.1%}, energy AUC "
+          f"{summary['auc']:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(result.to_dict(), indent=1))
     return 0
@@ -431,10 +443,7 @@ def table_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="eval-table", help="directory for results (resumable)")
     p.add_argument("--n-grasps", type=int, default=100, help="grasps per region")
     p.add_argument("--max-objects", type=int, default=None, help="first N objects per split")
-    p.add_argument("--steps", type=int, default=None, help="annealed Langevin steps (default 70)")
-    p.add_argument("--fit-steps", type=int, default=None, help="noiseless final steps (default 50)")
-    p.add_argument("--fit-step", type=float, default=None,
-                   help="step size of the fit steps (default 1e-2; ~3e-4 for σ-scaled models)")
+    _schedule_arguments(p)
     p.add_argument("--mu", type=float, default=0.4, help="friction coefficient of the FC test")
     _lift_arguments(p)
     p.add_argument("--seed", type=int, default=0, help="random seed")

@@ -43,6 +43,10 @@ class MiningSettings:
     guided_share: float = 0.0
     """Of each round's ``grasps``, this share is sampled part-guided onto one random region of
     the item's cloud (the rest unconstrained)."""
+    noise_scale: float = 0.5
+    """The mining sampler's noise, constant: SE3DiF's 0.5, with which every recipe in the README
+    was trained, kept when the sampler's default became a ramp from 0.5 to 0.2 so that training
+    is unchanged (mining with the ramp is untried)."""
 
 
 class NegativeMiner:
@@ -108,7 +112,9 @@ class NegativeMiner:
         s = self.settings
         seed = s.seed * 1_000_003 + step * 4099 + index + (1 << 40 if guidance == "part" else 0)
         return SamplerConfig(n_grasps=n_grasps or s.grasps, guidance=guidance,
-                             schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps),
+                             schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps,
+                                                       noise_start=s.noise_scale,
+                                                       noise_end=s.noise_scale),
                              seed=seed)
 
     def fill(self, items: list[dict], step: int) -> None:

@@ -66,6 +66,9 @@ class TrainConfig:
     mined_guided: float = 0.0
     """Share of each mining round's grasps sampled part-guided onto a random region; 0 = all
     unconstrained."""
+    mine_noise_scale: float = 0.5
+    """The mining sampler's constant noise scale (:class:`cgdf.mining.MiningSettings`); 0.5 in
+    every recipe of the README, while sampling defaults to a ramp from 0.5 to 0.2."""
     random_negatives: int = 0
     """Of each object's ``negatives_per_object``, how many are random poses (centres uniform in
     the cloud's box grown by 5 cm, uniform rotations: the sampler's starts and the energy AUC's
@@ -86,7 +89,7 @@ class TrainConfig:
                       may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
                                    "negatives_per_object", "negative_weight",
                                    "mined_negatives", "mined_colliding", "mined_guided",
-                                   "random_negatives"))
+                                   "mine_noise_scale", "random_negatives"))
         for name in ("mined_colliding", "mined_guided"):
             if getattr(self, name) > 1:
                 raise ValueError(f"TrainConfig.{name} is a share in [0, 1], got "
@@ -248,7 +251,8 @@ class Trainer:
         if config.mined_negatives:
             self.miner = NegativeMiner(self.train_set, MiningSettings(
                 config.mined_negatives, config.mine_grasps, config.mine_steps,
-                config.mine_fit_steps, config.seed, config.mined_colliding, config.mined_guided),
+                config.mine_fit_steps, config.seed, config.mined_colliding, config.mined_guided,
+                config.mine_noise_scale),
                 model_config.gripper)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
                                            weight_decay=config.weight_decay)

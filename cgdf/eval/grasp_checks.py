@@ -1,5 +1,5 @@
 """Single-grasp checks against the exact mesh (Rust core): collision, jaw contacts, antipodality;
-and the energy AUC used to validate a model."""
+the energy AUC used to validate a model, and how much of a reference grasp set samples cover."""
 
 from __future__ import annotations
 
@@ -38,6 +38,37 @@ def check_grasps(mesh: kin.Mesh, poses: np.ndarray, *, gripper: str = "da2",
     cos = np.abs(np.einsum("nj,nkj->nk", axis, jaws.normals))
     antipodal = jaws.ok & np.all(cos >= 1.0 / math.sqrt(1 + mu * mu), axis=1)
     return GraspCheck(collision, jaws.ok, antipodal)
+
+
+COVERAGE_DISTANCE = 0.02
+"""Grasp centres (m) within this distance may count as the same grasp (:func:`grasp_coverage`)."""
+COVERAGE_ANGLE = math.radians(30.0)
+"""Rotations within this angle may count as the same grasp (:func:`grasp_coverage`)."""
+_FINGER_SWAP = np.diag([-1.0, 1.0, -1.0])
+"""A half turn about the approach axis (y): the same parallel-jaw grasp with the fingers swapped."""
+
+
+def grasp_coverage(reference: np.ndarray, samples: np.ndarray, *, gripper: str = "da2",
+                   distance: float = COVERAGE_DISTANCE, angle: float = COVERAGE_ANGLE) -> float:
+    """Share of the ``reference`` poses ``(G, 4, 4)`` that some pose of ``samples`` ``(S, 4, 4)``
+    reproduces: grasp centres within ``distance`` and rotations within ``angle``, either finger
+    order. A sampler that collapses onto a few grasps covers little however many succeed."""
+    from cgdf.eval.metrics import grasp_centres
+
+    reference = np.asarray(reference, dtype=np.float64).reshape(-1, 4, 4)
+    samples = np.asarray(samples, dtype=np.float64).reshape(-1, 4, 4)
+    if len(reference) == 0:
+        raise ValueError("grasp_coverage: the reference set is empty")
+    if len(samples) == 0:
+        return 0.0
+    d = np.linalg.norm(grasp_centres(reference, gripper)[:, None]
+                       - grasp_centres(samples, gripper)[None], axis=-1)
+    cos_max = 1.0 + 2.0 * math.cos(angle)  # trace of a rotation by `angle`
+    r_ref, r_s = reference[:, :3, :3], samples[:, :3, :3]
+    close = np.zeros(d.shape, dtype=bool)
+    for r in (r_s, r_s @ _FINGER_SWAP):
+        close |= np.einsum("gij,sij->gs", r_ref, r) >= cos_max  # trace(R_refᵀ R)
+    return float(((d <= distance) & close).any(axis=1).mean())
 
 
 def energy_auc(good: np.ndarray, bad: np.ndarray) -> float:

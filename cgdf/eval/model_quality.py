@@ -1,7 +1,9 @@
 """How good a trained model's own samples are, per held-out object: the share of sampled grasps
-that are antipodal and collision-free against the exact mesh, and the energy AUC of the
-dataset's good grasps against random poses. This is the check ``cgdf train`` models are judged
-by (part-guided sampling and the paper's metrics live in the sampler and eval modules)."""
+that are antipodal and collision-free against the exact mesh, the share of the dataset's good
+grasps those successes reproduce (coverage: a sampler that collapses onto a few grasps scores
+low), and the energy AUC of the dataset's good grasps against random poses. This is the check
+``cgdf train`` models are judged by (part-guided sampling and the paper's metrics live in the
+sampler and eval modules)."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from cgdf.data.labelling import sample_surface
 from cgdf.data.torch_dataset import good_single_grasps, split_names
 from cgdf.diffusion.langevin import LangevinSchedule, initial_grasps_around
 from cgdf.diffusion.score import K_MIN
-from cgdf.eval.grasp_checks import check_grasps, energy_auc
+from cgdf.eval.grasp_checks import check_grasps, energy_auc, grasp_coverage
 from cgdf.model import GraspEnergyModel
 from cgdf.sampling.sampler import SamplerConfig, sample
 
@@ -31,6 +33,9 @@ class ObjectQuality:
     """The same among the lower-energy half of the samples."""
     colliding: float
     antipodal: float
+    coverage: float
+    """Share of the dataset's good grasps within 2 cm and 30° of a successful sample (it grows
+    with the number of samples)."""
     auc: float
     """P(energy of a dataset grasp < energy of a random pose), both at the smallest noise."""
 
@@ -43,7 +48,7 @@ class ModelQuality:
         return float(np.mean([getattr(o, key) for o in self.objects]))
 
     def summary(self) -> dict:
-        keys = ("success", "success_low_energy", "colliding", "antipodal", "auc")
+        keys = ("success", "success_low_energy", "colliding", "antipodal", "coverage", "auc")
         return {"objects": len(self.objects), **{k: self.mean(k) for k in keys}}
 
     def to_dict(self) -> dict:
@@ -68,11 +73,14 @@ def evaluate_object(model: GraspEnergyModel, path: str | os.PathLike, *, n_grasp
     check = check_grasps(mesh, result.poses[0], gripper=model.config.gripper)
     e = result.e_full[0]
     low = e <= np.median(e)
+    good = good_single_grasps(f, 0.5)
     return ObjectQuality(
         name=f.mesh.name, success=float(check.success.mean()),
         success_low_energy=float(check.success[low].mean()),
         colliding=float(check.collision.mean()), antipodal=float(check.antipodal.mean()),
-        auc=_auc_against_random(model, cloud, good_single_grasps(f, 0.5), n_grasps, seed))
+        coverage=grasp_coverage(good, result.poses[0][check.success],
+                                gripper=model.config.gripper),
+        auc=_auc_against_random(model, cloud, good, n_grasps, seed))
 
 
 def _auc_against_random(model: GraspEnergyModel, cloud: torch.Tensor, good: np.ndarray,

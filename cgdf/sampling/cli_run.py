@@ -18,14 +18,20 @@ from cgdf.sampling.sampler import SamplerConfig
 
 
 def schedule_from_args(args: argparse.Namespace) -> LangevinSchedule:
-    """The default schedule with ``--steps`` / ``--fit-steps`` / ``--fit-step`` applied and
-    checked."""
+    """The default schedule with ``--steps`` / ``--fit-steps`` / ``--fit-step`` /
+    ``--noise-scale`` (one value: constant; two: a ramp) applied and checked."""
     s = LangevinSchedule()
     for name in ("steps", "fit_steps", "fit_step"):
         if getattr(args, name, None) is not None:
             s = replace(s, **{name: getattr(args, name)})
     if s.steps < 1 or s.fit_steps < 0 or not s.fit_step > 0:
         raise ValueError("--steps must be >= 1, --fit-steps >= 0 and --fit-step > 0")
+    noise = getattr(args, "noise_scale", None)
+    if noise is not None:
+        if len(noise) not in (1, 2) or not all(0 <= x < float("inf") for x in noise):
+            raise ValueError(f"--noise-scale takes one or two finite values >= 0 (a constant, "
+                             f"or START END), got {' '.join(map(str, noise))}")
+        s = replace(s, noise_start=noise[0], noise_end=noise[-1])
     return s
 
 

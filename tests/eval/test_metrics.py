@@ -1,4 +1,4 @@
-"""TG on hand-made grasps at known distances; dual-arm FC on analytic bar cases."""
+"""TG and coverage on hand-made grasps at known distances; dual-arm FC on analytic bar cases."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import pytest
 import trimesh
 
 from cgdf import kin
+from cgdf.eval.grasp_checks import grasp_coverage
 from cgdf.eval.metrics import dual_arm_force_closure, sample_efficiency, target_grasps
 
 HAND = kin.Gripper.named("da2")
@@ -36,6 +37,37 @@ def test_target_grasps_at_known_distances():
     assert target_grasps(poses, region, distance=0.2).tolist() == [True, True, True, False]
     with pytest.raises(ValueError, match="region_points"):
         target_grasps(poses, np.zeros((0, 3)))
+
+
+def turned(pose: np.ndarray, axis: int, degrees: float) -> np.ndarray:
+    """``pose`` turned about its own gripper axis ``axis`` around its grasp centre."""
+    c, s = np.cos(np.radians(degrees)), np.sin(np.radians(degrees))
+    i, j = [a for a in range(3) if a != axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s, s, c
+    centre = pose[:3, :3] @ HAND.grasp_center + pose[:3, 3]
+    out = pose.copy()
+    out[:3, :3] = pose[:3, :3] @ r
+    out[:3, 3] = centre - out[:3, :3] @ HAND.grasp_center
+    return out
+
+
+def test_grasp_coverage_counts_reproduced_grasps():
+    reference = np.stack([grasp_at((0.0, 0.0, 0.0)), grasp_at((0.2, 0.0, 0.0)),
+                          grasp_at((0.4, 0.0, 0.0))])
+    samples = np.stack([
+        turned(reference[0], 2, 25.0),  # same centre, 25° off: covers the first
+        turned(reference[1], 1, 180.0),  # fingers swapped: the same grasp as the second
+        grasp_at((0.4, 0.0, 0.025)),  # 2.5 cm from the third: too far
+    ])
+    assert grasp_coverage(reference, samples) == pytest.approx(2 / 3)
+    assert grasp_coverage(reference, samples, distance=0.03) == 1.0
+    assert grasp_coverage(reference, samples, angle=np.radians(20.0)) == pytest.approx(1 / 3)
+    # Turning about the closing axis is not a symmetry of the jaws.
+    assert grasp_coverage(reference[1:2], turned(reference[1], 0, 180.0)[None]) == 0.0
+    assert grasp_coverage(reference, np.zeros((0, 4, 4))) == 0.0
+    with pytest.raises(ValueError, match="reference set is empty"):
+        grasp_coverage(np.zeros((0, 4, 4)), samples)
 
 
 def test_pair_across_the_bar_is_in_force_closure(bar):

@@ -54,6 +54,9 @@ def test_bad_table_inputs(fitted_chair, chair_only, tmp_path, capsys):
     assert "--steps must be >= 1" in capsys.readouterr().err
     assert main(base + ["--fit-step", "0"]) == 2
     assert "--fit-step > 0" in capsys.readouterr().err
+    for bad in (["-0.1"], ["0.5", "nan"], ["0.5", "0.3", "0.2"]):
+        assert main(base + ["--noise-scale", *bad]) == 2
+        assert "--noise-scale takes one or two finite values >= 0" in capsys.readouterr().err
     assert main(base + ["--n-grasps", "0"]) == 2
     assert "--n-grasps must be >= 1" in capsys.readouterr().err
     with pytest.raises(ValueError, match="both named 'model'"):

@@ -276,10 +276,11 @@ def test_train_and_model_quality_commands(tiny_data, tmp_path, capsys):
     report = tmp_path / "quality.json"
     assert main(["model-quality", str(out / "model.pt"), "--data", str(tiny_data),
                  "--split", "test", "--n-grasps", "6", "--fit-step", "3e-4",
-                 "--json", str(report)]) == 0
+                 "--noise-scale", "0.3", "0.1", "--json", str(report)]) == 0
     result = json.loads(report.read_text())
     assert result["summary"]["objects"] == 1
     assert 0.0 <= result["summary"]["success"] <= 1.0
+    assert 0.0 <= result["summary"]["coverage"] <= 1.0
     assert result["objects"][0]["name"] == "stool_000001"
     assert "success" in capsys.readouterr().out
 
@@ -330,6 +331,7 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     from cgdf import kin
     from cgdf.data.grasp_file import read_grasp_file
     from cgdf.data.torch_dataset import rotation_lift
+    from cgdf.diffusion.langevin import LangevinSchedule
     from cgdf.eval.grasp_checks import check_grasps
     from cgdf.sampling.sampler import sample
 
@@ -339,6 +341,13 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     item = trainer.train_set[0]
     rotation = item["rotation"].double().numpy()
     assert not np.allclose(rotation, np.eye(3))  # augmentation is on
+    # Mining keeps the noise every recipe was trained with, whatever the sampler's default.
+    mining = miner.round_config(7, 0).schedule
+    assert (mining.noise_start, mining.noise_end) == (0.5, 0.5)
+    assert LangevinSchedule().noise_end == 0.2
+    other = Trainer(tiny_data, tmp_path / "other", TINY, replace(MINING, mine_noise_scale=0.3))
+    other.close()
+    assert {x[2] for x in other.miner.round_config(7, 0).schedule.phases()} == {0.3, 0.0}
     shares = miner.mine(trainer.model, [item], step=7)
     result = sample(trainer.model, item["points"].numpy(), None, miner.round_config(7, 0),
                     threshold=0.0)
@@ -430,12 +439,13 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
                  "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
                  "--init", str(tmp_path / "base" / "model.pt"), "--negatives", "5",
                  "--mined-negatives", "3", "--mine-every", "7", "--mined-colliding", "0.5",
-                 "--mined-guided", "0.25", "--random-negatives", "1"]) == 0
+                 "--mined-guided", "0.25", "--random-negatives", "1",
+                 "--mine-noise-scale", "0.3"]) == 0
     cli = read_checkpoint(tmp_path / "cli" / "last.pt")
     c = cli["train_config"]
     assert (c["negatives_per_object"], c["mined_negatives"], c["mine_every"],
-            c["mined_colliding"], c["mined_guided"], c["random_negatives"]) == (5, 3, 7, 0.5,
-                                                                                  0.25, 1)
+            c["mined_colliding"], c["mined_guided"], c["random_negatives"],
+            c["mine_noise_scale"]) == (5, 3, 7, 0.5, 0.25, 1, 0.3)
     assert cli["initialised_from"]["step"] == 2 and cli["mined"]  # step 0 mined
     capsys.readouterr()
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
@@ -461,6 +471,8 @@ def test_bad_mining_configs_are_rejected():
         TrainConfig(mined_negatives=4, mined_guided=2.0)
     with pytest.raises(ValueError, match="mined_guided must be"):
         TrainConfig(mined_negatives=4, mined_guided=-0.5)
+    with pytest.raises(ValueError, match="mine_noise_scale must be >= 0"):
+        TrainConfig(mined_negatives=4, mine_noise_scale=float("nan"))
     for name in ("mined_colliding", "mined_guided"):
         with pytest.raises(ValueError, match=f"{name} needs mined_negatives > 0"):
             TrainConfig(**{name: 0.5})

@@ -74,6 +74,14 @@ def _run(model, inp, regions, guidance, n=48, seed=0, sink=None, **kw):
     return run(m, inp.cloud, regions, config, threshold=threshold, sink=sink, mesh=inp.mesh(), **kw)
 
 
+def test_noise_falls_linearly_over_the_annealed_steps():
+    ramp = LangevinSchedule(steps=4, fit_steps=2, noise_start=0.5, noise_end=0.2)
+    assert [p[2] for p in ramp.phases()] == pytest.approx([0.5, 0.4, 0.3, 0.2, 0.0, 0.0])
+    assert LangevinSchedule(steps=1, fit_steps=0, noise_start=0.5, noise_end=0.2).phases()[0][2] == 0.2
+    default = LangevinSchedule()
+    assert (default.noise_at(0), default.noise_at(default.steps - 1)) == (0.5, 0.2)
+
+
 def test_part_guidance_puts_grasps_on_the_target(model, chair):
     regions = random_regions(chair.cloud, 1, 100, np.random.default_rng(3))
     free = _run(model, chair, [], "none")
@@ -82,7 +90,10 @@ def test_part_guidance_puts_grasps_on_the_target(model, chair):
     from cgdf.eval.metrics import target_grasps
 
     free_on = target_grasps(free.result.poses[0], chair.cloud[regions[0]]).mean()
-    assert part.summary["on_target"] > max(3 * free_on, 0.2), (free_on, part.summary)
+    # Unconstrained samples also gather where this chair's grasps are (a quarter land on the
+    # region with the default noise ramp), so the margin is asked for both ways.
+    on = part.summary["on_target"]
+    assert on > 2 * free_on and on > free_on + 0.25, (free_on, part.summary)
     assert naive.summary["on_target"] > free_on
     for out in (free, part, naive):
         assert out.result.poses.shape[1:] == (48, 4, 4)
@@ -257,12 +268,15 @@ def test_sample_command_writes_log_grasps_and_summary(fitted_chair, chair_only, 
     h5 = chair_only / "grasps" / "chair_000000.h5"
     assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
                  "--region-file", str(regions), "--n-grasps", "12", "--steps", "8",
-                 "--fit-steps", "2", "--rerun", str(tmp_path / "run.rrd"), "--no-progress",
-                 "--rank", "force-closure", "--threshold", "1e9"]) == 0
+                 "--fit-steps", "2", "--noise-scale", "0.3", "--rerun", str(tmp_path / "run.rrd"),
+                 "--no-progress", "--rank", "force-closure", "--threshold", "1e9"]) == 0
     text = capsys.readouterr().out
     assert "on target" in text and "next: cgdf-explore" in text and "force-closed" in text
     back = read_run(out)
     assert back.complete and back.region_names == ["seat", "anywhere"]
+    schedule = back.metadata["sampler"]["schedule"]
+    assert (schedule["steps"], schedule["fit_steps"], schedule["noise_start"],
+            schedule["noise_end"]) == (8, 2, 0.3, 0.3)
     with h5py.File(out.with_suffix(".h5")) as f:
         assert f["cgdf/samples/poses"].shape == (2, 12, 4, 4)
         assert f["grasps/transforms"].shape[1:] == (2, 4, 4)
