@@ -250,9 +250,10 @@ class Trainer:
         self.miner = None
         if config.mined_negatives:
             self.miner = NegativeMiner(self.train_set, MiningSettings(
-                config.mined_negatives, config.mine_grasps, config.mine_steps,
-                config.mine_fit_steps, config.seed, config.mined_colliding, config.mined_guided,
-                config.mine_noise_scale),
+                per_object=config.mined_negatives, grasps=config.mine_grasps,
+                steps=config.mine_steps, fit_steps=config.mine_fit_steps, seed=config.seed,
+                colliding_share=config.mined_colliding, guided_share=config.mined_guided,
+                noise_scale=config.mine_noise_scale),
                 model_config.gripper)
         self.optimizer = torch.optim.AdamW(self.model.parameters(), lr=config.lr,
                                            weight_decay=config.weight_decay)

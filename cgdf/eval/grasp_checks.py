@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cgdf import kin
+from cgdf.eval.metrics import grasp_centres
 
 
 @dataclass
@@ -53,8 +54,6 @@ def grasp_coverage(reference: np.ndarray, samples: np.ndarray, *, gripper: str =
     """Share of the ``reference`` poses ``(G, 4, 4)`` that some pose of ``samples`` ``(S, 4, 4)``
     reproduces: grasp centres within ``distance`` and rotations within ``angle``, either finger
     order. A sampler that collapses onto a few grasps covers little however many succeed."""
-    from cgdf.eval.metrics import grasp_centres
-
     reference = np.asarray(reference, dtype=np.float64).reshape(-1, 4, 4)
     samples = np.asarray(samples, dtype=np.float64).reshape(-1, 4, 4)
     if len(reference) == 0:
