@@ -1,17 +1,27 @@
-"""The sampler's run log in MCAP: exact state on our own packed channels, and Foxglove messages
-for viewers (the object and regions as ``foxglove.PointCloud``, grasps as
-``foxglove.PosesInFrame``, gripper markers coloured by energy as ``foxglove.SceneUpdate``).
+"""The sampler's run log in MCAP: exact state on our own packed channels, and messages other
+viewers read (Foxglove schemas in protobuf, per-step statistics in JSON).
 
-Topics (log time = ``(step + 1)`` seconds on a fixed grid, 0 for the run's static content,
-publish time = wall clock):
+Topics (publish time = wall clock; log time on the diffusion step, see below):
 
-- ``/cgdf/run``    packed: cloud, regions, mesh, gripper marker; attrs: metadata, region names
+- ``/cgdf/run``    packed: cloud, regions, mesh, gripper marker; attrs: metadata, region names,
+  ``time_anchor_ns``
 - ``/cgdf/step``   packed, one per diffusion step: poses ``(R, G, 4, 4)``, e′ and e″ ``(R, G)``,
   the active branch, gradient norms; attrs: step, k, σ, step size
 - ``/cgdf/final``  packed: final poses and energies, kept and collision-free masks, arm sets;
   attrs: the closing summary
-- ``/object/cloud``, ``/object/region_<i>``, ``/grasps/region_<i>``, ``/markers``: Foxglove
-  (paths from :mod:`cgdf.runlog.paths`, which name the rerun entities too)
+- ``/tf``  ``foxglove.FrameTransform``: ``world`` → ``object`` (identity), once
+- ``/object/mesh``  ``foxglove.SceneUpdate``: the mesh as one triangle list, once (with a mesh)
+- ``/object/cloud``, ``/object/region_<i>``  ``foxglove.PointCloud``, once
+- ``/grasps/region_<i>``  ``foxglove.PosesInFrame``, every step and the final grasps
+- ``/markers``  ``foxglove.SceneUpdate``: gripper markers, green when kept at that step
+  (e′ < δ, and e″ < δ when e″ is defined), orange when not, grey without a threshold δ
+- ``/stats/region_<i>``  JSON (schema ``cgdf.RegionStats``, jsonschema): one message per step,
+  the scalars of :data:`STATS_SCHEMA` for a plot panel
+
+Log times: the run is anchored at its start's wall clock rounded down to a whole second
+(:attr:`McapRunLog.anchor_ns`, also ``time_anchor_ns`` in ``/cgdf/run``'s attrs); the static
+content sits at the anchor and step ``s`` at anchor + ``(s + 1)`` s (:func:`log_time`), so a
+viewer's elapsed-time axis counts steps. The final record follows the last step by 1 s.
 
 The file is zstd-chunked and indexed. Each step's messages are flushed as a complete chunk, so a
 run killed midway leaves every finished step readable (:func:`read_run` falls back to reading
@@ -21,6 +31,7 @@ the records in order when the index at the end is missing).
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -33,18 +44,90 @@ from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord
 
 STEP_NS = 1_000_000_000
 FRAME = "object"
+WORLD = "world"
+"""The root of the frame tree; :data:`FRAME` sits in it at identity."""
+
+KEPT_COLOUR = (0.15, 0.75, 0.25, 1.0)
+NOT_KEPT_COLOUR = (0.95, 0.45, 0.1, 1.0)
+NO_THRESHOLD_COLOUR = (0.6, 0.6, 0.6, 1.0)
+MESH_COLOUR = (0.8, 0.8, 0.8, 0.5)
+
+STATS_SCHEMA_NAME = "cgdf.RegionStats"
+_STATS_FIELDS = {
+    "step": ("integer", "diffusion step (0-based)"),
+    "k": ("number", "noise level k of the step"),
+    "sigma": ("number", "Langevin noise scale σ"),
+    "step_size": ("number", "Langevin step size"),
+    "e_full_mean": ("number", "mean e′ = E(H, k | P) over the region's grasps (finite ones)"),
+    "e_full_min": ("number", "lowest e′"),
+    "e_part_mean": ("number", "mean e″ = E(H, k | P_t) (left out when unconstrained)"),
+    "e_part_min": ("number", "lowest e″ (left out when unconstrained)"),
+    "active_part": ("number", "share of grasps on the part branch (e″ > e′), 0–1"),
+    "kept": ("number", "share with e′ < δ (and e″ < δ when defined), 0–1; left out without δ"),
+    "grad_norm_mean": ("number", "mean gradient norm"),
+}
+STATS_SCHEMA = {
+    "title": STATS_SCHEMA_NAME,
+    "description": "Scalars of one region at one diffusion step (absent fields: undefined)",
+    "type": "object",
+    "properties": {k: {"type": t, "description": d} for k, (t, d) in _STATS_FIELDS.items()},
+    "required": ["step", "k", "sigma", "step_size", "active_part"],
+    "additionalProperties": False,
+}
+"""The JSON schema of the ``/stats/region_<i>`` messages (registered with encoding
+``jsonschema``). JSON has no NaN: a statistic that is not finite is left out."""
 
 
-def log_time(step: int) -> int:
-    """Log time of diffusion step ``step`` (0-based); the run's static content sits at 0."""
-    return (int(step) + 1) * STEP_NS
+def log_time(step: int, anchor_ns: int = 0) -> int:
+    """Log time of diffusion step ``step`` (0-based) of a run anchored at ``anchor_ns``; the
+    run's static content sits at ``anchor_ns``."""
+    return int(anchor_ns) + (int(step) + 1) * STEP_NS
+
+
+def kept_mask(e_full: np.ndarray, e_part: np.ndarray, threshold: float) -> np.ndarray:
+    """``e′ < δ`` and, where e″ is defined (not NaN), ``e″ < δ``: the sampler's kept rule."""
+    e_part = np.asarray(e_part)
+    return (np.asarray(e_full) < threshold) & (np.isnan(e_part) | (e_part < threshold))
+
+
+def status_colours(e_full: np.ndarray, e_part: np.ndarray, threshold: float | None
+                   ) -> np.ndarray:
+    """RGBA ``(..., 4)``: :data:`KEPT_COLOUR` where :func:`kept_mask`, else
+    :data:`NOT_KEPT_COLOUR`; :data:`NO_THRESHOLD_COLOUR` everywhere without a threshold. The
+    same energy means the same colour at every step."""
+    shape = np.shape(e_full)
+    if threshold is None:
+        return np.broadcast_to(np.array(NO_THRESHOLD_COLOUR), (*shape, 4)).copy()
+    kept = kept_mask(e_full, e_part, threshold)
+    return np.where(kept[..., None], np.array(KEPT_COLOUR), np.array(NOT_KEPT_COLOUR))
+
+
+def step_stats(record: StepRecord, region: int, threshold: float | None, *,
+                 e_full: np.ndarray | None = None, e_part: np.ndarray | None = None) -> dict:
+    """One ``/stats/region_<i>`` message (a dict of :data:`STATS_SCHEMA`); ``e_full`` and
+    ``e_part`` override the record's (the writer passes the float32 values it logs)."""
+    ef = np.asarray(record.e_full if e_full is None else e_full)[region]
+    ep = np.asarray(record.e_part if e_part is None else e_part)[region]
+    ef_fin, ep_fin = ef[np.isfinite(ef)], ep[np.isfinite(ep)]
+    out = {"step": int(record.step), "k": record.k, "sigma": record.sigma,
+           "step_size": record.step_size,
+           "e_full_mean": ef_fin.mean() if ef_fin.size else None,
+           "e_full_min": ef_fin.min() if ef_fin.size else None,
+           "e_part_mean": ep_fin.mean() if ep_fin.size else None,
+           "e_part_min": ep_fin.min() if ep_fin.size else None,
+           "active_part": np.asarray(record.active_part[region]).mean() if ef.size else None,
+           "kept": kept_mask(ef, ep, threshold).mean()
+           if threshold is not None and ef.size else None,
+           "grad_norm_mean": np.asarray(record.grad_norm[region]).mean() if ef.size else None}
+    return {k: (v if k == "step" else float(v)) for k, v in out.items()
+            if v is not None and (k == "step" or math.isfinite(float(v)))}
 
 
 class McapRunLog:
     """A :class:`~cgdf.runlog.sink.StepSink` writing one run to an MCAP file.
 
     ``marker_every`` decimates the gripper markers (the heaviest Foxglove content); the exact
-    state on ``/cgdf/step`` is written at every step regardless.
+    state on ``/cgdf/step`` and the statistics are written at every step regardless.
     """
 
     def __init__(self, path: str | os.PathLike, *, marker_every: int = 1) -> None:
@@ -60,13 +143,25 @@ class McapRunLog:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._segments: np.ndarray | None = None
+        self._threshold: float | None = None
+        self.anchor_ns: int | None = None
+        """The run's time anchor (ns since the epoch, a whole second), set by :meth:`start`."""
         self._steps = 0
         self._closed = False
+
+    def _anchor(self) -> int:
+        if self.anchor_ns is None:  # a sink used without start(): anchor at the first message
+            self.anchor_ns = time.time_ns() // STEP_NS * STEP_NS
+        return self.anchor_ns
 
     # --- the sink interface -----------------------------------------------------------
 
     def start(self, info: RunInfo) -> None:
+        self.anchor_ns = None
+        t0 = self._anchor()
         self._segments = info.gripper_segments
+        threshold = info.metadata.get("threshold")
+        self._threshold = None if threshold is None else float(threshold)
         self._writer.add_metadata("cgdf.run", {k: json.dumps(v) for k, v in info.metadata.items()})
         arrays = {"cloud": info.cloud}
         if info.regions:
@@ -77,30 +172,38 @@ class McapRunLog:
             arrays["mesh_faces"] = np.asarray(info.mesh_faces, dtype=np.int64)
         if info.gripper_segments is not None:
             arrays["gripper_segments"] = info.gripper_segments
-        self._packed("/cgdf/run", 0, arrays, {"metadata": info.metadata,
-                                              "region_names": list(info.region_names)})
-        self._point_cloud(f"/{paths.OBJECT_CLOUD}", info.cloud)
+        self._packed("/cgdf/run", t0, arrays, {"metadata": info.metadata,
+                                               "region_names": list(info.region_names),
+                                               "time_anchor_ns": t0})
+        self._frame_transform(t0)
+        if info.mesh_vertices is not None:
+            self._mesh(t0, info.mesh_vertices, info.mesh_faces)
+        self._point_cloud(f"/{paths.OBJECT_CLOUD}", t0, info.cloud)
         for i, r in enumerate(info.regions):
-            self._point_cloud(f"/{paths.region_points(i)}", info.cloud[r])
+            self._point_cloud(f"/{paths.region_points(i)}", t0, info.cloud[r])
         self._writer.flush()
 
     def step(self, record: StepRecord) -> None:
-        t = log_time(record.step)
+        t = log_time(record.step, self._anchor())
+        e_full = record.e_full.astype(np.float32)
+        e_part = record.e_part.astype(np.float32)
         for i in range(record.object_from_grasp.shape[0]):
             self._poses(f"/{paths.region_grasps(i)}", t, record.object_from_grasp[i])
+            self._json(f"/{paths.region_stats(i)}", t,
+                       step_stats(record, i, self._threshold, e_full=e_full, e_part=e_part))
         if self._segments is not None and record.step % self.marker_every == 0:
-            self._markers(t, record.object_from_grasp, record.e_full)
+            self._markers(t, record.object_from_grasp,
+                          status_colours(e_full, e_part, self._threshold))
         self._packed("/cgdf/step", t, {
-            "poses": record.object_from_grasp, "e_full": record.e_full.astype(np.float32),
-            "e_part": record.e_part.astype(np.float32), "active_part": record.active_part,
-            "grad_norm": record.grad_norm.astype(np.float32),
+            "poses": record.object_from_grasp, "e_full": e_full, "e_part": e_part,
+            "active_part": record.active_part, "grad_norm": record.grad_norm.astype(np.float32),
         }, {"step": record.step, "k": record.k, "sigma": record.sigma,
             "step_size": record.step_size})
         self._writer.flush()  # a complete chunk per step: a killed run keeps what it did
         self._steps += 1
 
     def finish(self, end: RunEnd) -> None:
-        t = log_time(self._steps)
+        t = log_time(self._steps, self._anchor())
         arrays = {"poses": end.object_from_grasp, "e_full": end.e_full.astype(np.float32),
                   "e_part": end.e_part.astype(np.float32), "kept": end.kept,
                   "set_grasps": end.set_grasps.astype(np.int64),
@@ -138,6 +241,11 @@ class McapRunLog:
                            packed.ENCODING)
         self._write(ch, t, packed.pack(arrays, attrs))
 
+    def _json(self, topic: str, t: int, message: dict) -> None:
+        ch = self._channel(topic, STATS_SCHEMA_NAME, "", json.dumps(STATS_SCHEMA).encode(),
+                           "jsonschema", "json")
+        self._write(ch, t, json.dumps(message, allow_nan=False).encode())
+
     def _proto(self, topic: str, t: int, message) -> None:
         from mcap_protobuf.schema import build_file_descriptor_set
 
@@ -149,17 +257,43 @@ class McapRunLog:
         ch = self._channel(topic, name, "", b"", "protobuf", "protobuf")
         self._write(ch, t, message.SerializeToString())
 
-    def _point_cloud(self, topic: str, points: np.ndarray) -> None:
+    def _frame_transform(self, t: int) -> None:
+        """``world`` → ``object`` at identity, so viewers have a frame tree."""
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+        msg = FrameTransform(parent_frame_id=WORLD, child_frame_id=FRAME)
+        msg.timestamp.FromNanoseconds(t)
+        msg.translation.x = msg.translation.y = msg.translation.z = 0.0
+        msg.rotation.w = 1.0
+        self._proto(f"/{paths.TRANSFORMS}", t, msg)
+
+    def _mesh(self, t: int, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """The mesh as one entity with one triangle list (three corners per face, no indices)."""
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+        update = SceneUpdate()
+        entity = update.entities.add(frame_id=FRAME, id="mesh")
+        entity.timestamp.FromNanoseconds(t)
+        tri = entity.triangles.add()
+        tri.pose.orientation.w = 1.0
+        tri.color.r, tri.color.g, tri.color.b, tri.color.a = MESH_COLOUR
+        for x, y, z in corners.reshape(-1, 3).tolist():
+            tri.points.add(x=x, y=y, z=z)
+        self._proto(f"/{paths.OBJECT_MESH}", t, update)
+
+    def _point_cloud(self, topic: str, t: int, points: np.ndarray) -> None:
         """Positions only (x, y, z float32): viewers colour a cloud by its topic."""
         from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
         from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 
         msg = PointCloud(frame_id=FRAME, point_stride=12)
+        msg.timestamp.FromNanoseconds(t)
         msg.pose.orientation.w = 1.0
         for i, axis in enumerate("xyz"):
             msg.fields.add(name=axis, offset=4 * i, type=PackedElementField.FLOAT32)
         msg.data = np.ascontiguousarray(points, dtype="<f4").tobytes()
-        self._proto(topic, 0, msg)
+        self._proto(topic, t, msg)
 
     def _poses(self, topic: str, t: int, poses: np.ndarray) -> None:
         from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
@@ -174,7 +308,8 @@ class McapRunLog:
                 float(v) for v in q)
         self._proto(topic, t, msg)
 
-    def _markers(self, t: int, poses: np.ndarray, energy: np.ndarray) -> None:
+    def _markers(self, t: int, poses: np.ndarray, colours: np.ndarray) -> None:
+        """Gripper markers at ``poses (R, G, 4, 4)`` coloured ``colours (R, G, 4)``."""
         from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
@@ -183,8 +318,7 @@ class McapRunLog:
         for r in range(poses.shape[0]):
             entity = update.entities.add(frame_id=FRAME, id=paths.region_key(r))
             entity.timestamp.FromNanoseconds(t)
-            colours = energy_colours(energy[r])
-            for pose, colour in zip(poses[r], colours):
+            for pose, colour in zip(poses[r], colours[r]):
                 pts = seg @ pose[:3, :3].T + pose[:3, 3]
                 line = entity.lines.add(type=LinePrimitive.LINE_LIST, thickness=0.002)
                 line.pose.orientation.w = 1.0
@@ -195,7 +329,8 @@ class McapRunLog:
 
 
 def energy_colours(energy: np.ndarray) -> np.ndarray:
-    """RGBA ``(G, 4)`` from green (lowest energy of the step) to red (highest)."""
+    """RGBA ``(G, 4)`` from green (lowest energy of the step) to red (highest), rescaled per
+    step; the rerun recording's colours (the MCAP markers use :func:`status_colours`)."""
     e = np.asarray(energy, dtype=np.float64)
     finite = np.isfinite(e)
     if not finite.any():
@@ -237,6 +372,9 @@ class RunLog:
     """False when the file lacks its index (killed run) or its final record."""
     problems: list[str] = field(default_factory=list)
     """What is missing or could not be read."""
+    time_anchor_ns: int | None = None
+    """Log time of the run's static content (step ``s`` at + ``(s + 1)`` s); ``None`` in logs
+    written before the anchor was recorded (their static content sits at 0)."""
 
     @property
     def summary(self) -> RunSummary | None:
@@ -289,7 +427,8 @@ def read_run(path: str | os.PathLike) -> RunLog:
     return RunLog(path, attrs.get("metadata", {}), arrays["cloud"], list(regions),
                   attrs.get("region_names", []), arrays.get("mesh_vertices"),
                   arrays.get("mesh_faces"), arrays.get("gripper_segments"), steps,
-                  final, indexed and final is not None, problems)
+                  final, indexed and final is not None, problems,
+                  time_anchor_ns=attrs.get("time_anchor_ns"))
 
 
 def _step_record(arrays: dict, attrs: dict) -> StepRecord:

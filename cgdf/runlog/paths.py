@@ -7,6 +7,7 @@ from __future__ import annotations
 OBJECT_CLOUD = "object/cloud"
 OBJECT_MESH = "object/mesh"
 MARKERS = "markers"
+TRANSFORMS = "tf"
 
 
 def region_key(i: int) -> str:
@@ -32,3 +33,8 @@ def region_energy(i: int, series: str) -> str:
 def region_final(i: int) -> str:
     """The kept final grasps of region ``i`` (rerun)."""
     return f"final/{region_key(i)}"
+
+
+def region_stats(i: int) -> str:
+    """Per-step scalar statistics of region ``i`` (MCAP, JSON for plot panels)."""
+    return f"stats/{region_key(i)}"
