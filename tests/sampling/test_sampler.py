@@ -155,12 +155,22 @@ def test_run_log_holds_every_step_bit_exact(model, chair, tmp_path):
 def test_rerun_loader_reads_our_foxglove_channels(model, chair, tmp_path):
     from rerun.chunk import McapReader
 
+    import pyarrow as pa
+
     log = McapRunLog(tmp_path / "run.mcap")
     regions = random_regions(chair.cloud, 1, 100, np.random.default_rng(1))
-    _run(model, chair, regions, "part", n=8, sink=log)
+    _run(model, chair, regions, "part", n=8, sink=log, mesh_arrays=(chair.vertices, chair.faces))
     log.close()
-    entities = {c.entity_path for c in McapReader(str(tmp_path / "run.mcap")).stream()}
-    assert {"/object/cloud", "/object/region_0", "/grasps/region_0", "/markers"} <= entities
+    chunks = list(McapReader(str(tmp_path / "run.mcap")).stream())
+    entities = {c.entity_path for c in chunks}
+    assert {"/object/cloud", "/object/region_0", "/grasps/region_0", "/markers", "/object/mesh",
+            "/tf"} <= entities
+    # rerun reads the frame transform, and its log-time axis starts at the run, not in 1970.
+    tf = next(c.to_record_batch() for c in chunks if c.entity_path == "/tf" and not c.is_static)
+    assert tf.column("Transform3D:parent_frame").to_pylist() == [["world"]]
+    assert tf.column("Transform3D:child_frame").to_pylist() == [["object"]]
+    start = tf.column("message_log_time").cast(pa.int64()).to_pylist()[0]
+    assert start == log.anchor_ns and start > 1_577_836_800 * 10**9  # after 2020-01-01
 
 
 def test_interrupted_run_leaves_its_finished_steps(model, chair, tmp_path):
