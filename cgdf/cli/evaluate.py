@@ -1,4 +1,5 @@
-"""``cgdf eval RUN`` (the paper's metrics of one run) and ``cgdf eval table`` (its protocol)."""
+"""``cgdf eval RUN`` (the paper's metrics of one run; ``cgdf eval A B ...``: several runs in one
+comparison table, see :mod:`cgdf.eval.compare`) and ``cgdf eval table`` (the paper's protocol)."""
 
 from __future__ import annotations
 
@@ -14,19 +15,28 @@ from cgdf.eval.table import TableConfig
 
 
 def register(sub) -> None:
-    ev = add_command(sub, "eval", "the paper's metrics (TG, FC, GSR, SE) of a sampling run; "
+    ev = add_command(sub, "eval", "the paper's metrics (TG, FC, GSR, SE) of a sampling run "
+                                  "(or of several, side by side); "
                                   "`cgdf eval table` runs the paper's whole protocol")
     evsub = subcommands(ev, "eval_command", default="run")
-    run = add_command(evsub, "run", "the metrics of one run (the default: `cgdf eval RUN.mcap`)")
-    run.add_argument("run", help="run log (.mcap) or samples file (.h5) from `cgdf sample`")
+    run = add_command(evsub, "run", "the metrics of one run (the default: `cgdf eval RUN.mcap`), "
+                                    "or of several side by side (`cgdf eval A.mcap B.mcap`): one "
+                                    "row per run, named by the settings in which the runs differ")
+    run.add_argument("runs", nargs="+", metavar="RUN",
+                     help="run log (.mcap) or samples file (.h5) from `cgdf sample`; several: "
+                          "one comparison table, where a metric a run cannot support is -")
     run.add_argument("--metrics", default=None,
-                     help="comma-separated: tg, fc, gsr, se (default: all the run supports)")
+                     help="comma-separated: tg, fc, gsr, se (default: all the run supports; "
+                          "with several runs, those a run cannot support are -)")
     _mu_argument(run)
     lift_arguments(run)
     run.add_argument("--trace", metavar="FILE.rrd",
                      help="also save a rerun trace of one lift episode (see --trace-pair)")
     run.add_argument("--trace-pair", type=int, default=0, help="which sampled pair to trace")
-    run.add_argument("--json", action="store_true", help="print JSON")
+    run.add_argument("--json", action="store_true",
+                     help="print JSON; several runs: {\"metrics\", \"differing\": {setting: "
+                          "[value per run]}, \"runs\": [{\"file\", \"label\", \"settings\", "
+                          "\"metrics\"}]}")
     run.set_defaults(func=_eval_run)
     failures = add_command(evsub, "failures", "why a part-guided run's grasps fail (off target, "
                                               "floating, colliding, no contact, slipping) and "
@@ -60,12 +70,20 @@ def _mu_argument(p: argparse.ArgumentParser) -> None:
                    help="friction coefficient of the FC test")
 
 
+def _metric_names(text: str | None) -> tuple[str, ...] | None:
+    return tuple(m.strip() for m in text.split(",") if m.strip()) if text else None
+
+
 def _eval_run(args: argparse.Namespace) -> int:
     from cgdf.eval.run_eval import default_metrics, evaluate, format_report, load_run_grasps
 
-    run = load_run_grasps(args.run)
-    metrics = (tuple(m.strip() for m in args.metrics.split(",") if m.strip()) if args.metrics
-               else default_metrics(run))
+    if len(args.runs) > 1:
+        return _eval_compare(args)
+    path = args.runs[0]
+    run = load_run_grasps(path)
+    metrics = _metric_names(args.metrics)
+    if metrics is None:
+        metrics = default_metrics(run)
     lift = lift_from(args)
     result = evaluate(run, metrics, mu=args.mu, lift=lift, workers=args.workers,
                       progress=not args.json)
@@ -74,10 +92,22 @@ def _eval_run(args: argparse.Namespace) -> int:
 
         held, _ = trace_pair(run, args.trace_pair, args.trace, lift)
         result["trace"] = {"file": args.trace, "pair": args.trace_pair, "held": held}
-    print(json.dumps(result, indent=1) if args.json else format_report(args.run, result))
+    print(json.dumps(result, indent=1) if args.json else format_report(path, result))
     if args.trace and not args.json:
         print(f"  lift trace of pair {args.trace_pair} ({'held' if held else 'dropped'}): "
               f"rerun {args.trace}")
+    return 0
+
+
+def _eval_compare(args: argparse.Namespace) -> int:
+    from cgdf.eval.compare import compare_runs, format_comparison
+
+    if args.trace:
+        raise ValueError(f"--trace saves a lift episode of one run; {len(args.runs)} runs were "
+                         "given (trace them one at a time)")
+    comparison = compare_runs(args.runs, _metric_names(args.metrics), mu=args.mu,
+                              lift=lift_from(args), workers=args.workers, progress=not args.json)
+    print(json.dumps(comparison, indent=1) if args.json else format_comparison(comparison))
     return 0
 
 

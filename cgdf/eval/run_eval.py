@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -37,6 +37,8 @@ class RunGrasps:
     mesh: kin.Mesh | None
     gripper: str
     """The gripper the grasps were sampled for (the model's), from the run's metadata."""
+    metadata: dict = field(default_factory=dict)
+    """The run's metadata as written by ``cgdf sample`` (a samples file's lacks the sampler's)."""
 
 
 def load_run_grasps(path: str | os.PathLike) -> RunGrasps:
@@ -60,7 +62,7 @@ def load_run_grasps(path: str | os.PathLike) -> RunGrasps:
     if log.mesh_vertices is not None:
         mesh = kin.Mesh(log.mesh_vertices, log.mesh_faces)
     return RunGrasps(log.final.object_from_grasp, log.final.kept, log.cloud, log.regions,
-                     log.final.set_grasps, mesh, _gripper(log.metadata, path))
+                     log.final.set_grasps, mesh, _gripper(log.metadata, path), log.metadata)
 
 
 def _gripper(metadata: dict, path: Path) -> str:
@@ -90,7 +92,7 @@ def _from_h5(path: Path) -> RunGrasps:
         metadata = json.loads(f["cgdf"].attrs.get("metadata", "{}"))
         return RunGrasps(f["cgdf/samples/poses"][()], f["cgdf/samples/kept"][()],
                          f["cgdf/cloud"][()], list(regions), f["cgdf/set_grasps"][()], mesh,
-                         _gripper(metadata, path))
+                         _gripper(metadata, path), metadata)
 
 
 def sampled_pairs(run: RunGrasps) -> np.ndarray:
@@ -179,7 +181,7 @@ def _fc(run: RunGrasps, mu: float) -> dict:
                                     mu=mu).shares()
     out = {"fc_pairs": result["pairs"], "fc_collision": result["collision"],
            "fc_da2": result["fc_da2"], "fc_cone": result["fc_cone"], "fc_mu": mu}
-    if len(run.set_grasps):
+    if len(run.set_grasps) and run.set_grasps.shape[1] >= 2:  # one-arm sets close no pair
         sets = np.stack([np.stack([run.object_from_grasp[r, g] for r, g in enumerate(s[:2])])
                          for s in run.set_grasps])
         ranked = dual_arm_force_closure(run.mesh, sets, gripper=run.gripper, mu=mu).shares()
