@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from cgdf.commandline import HelpFormatter, add_command, dispatch, subcommands
 from explorer import __version__
@@ -14,7 +13,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cgdf-explore", formatter_class=HelpFormatter,
         description="Replay and compare cgdf sampling runs (MCAP run logs) in the rerun viewer. "
-                    "`cgdf-explore diff A.mcap B.mcap` prints where two runs diverge.")
+                    "`cgdf-explore diff A.mcap B.mcap` prints how two runs differ.")
     parser.add_argument("--version", action="version", version=f"cgdf-explore {__version__}")
     sub = subcommands(parser, "command", default="replay", required=False)
     replay = add_command(sub, "replay", "replay runs into one recording (the default: "
@@ -29,12 +28,18 @@ def make_parser() -> argparse.ArgumentParser:
     replay.add_argument("--summary", action="store_true",
                         help="print a table per run and per step range")
     replay.add_argument("--json", action="store_true", help="print the summary as JSON")
+    replay.add_argument("--colour", "--color", choices=("status", "energy"), default="status",
+                        help="marker colours: each grasp's final status, or e′ on one scale "
+                             "for all steps and runs")
+    replay.add_argument("--track", nargs="+", default=[], metavar="[REGION:]GRASP",
+                        help="follow these grasps over all steps: center paths and energies")
     replay.add_argument("--marker-every", type=int, default=1,
                         help="replay gripper markers every N steps")
     replay.set_defaults(func=_explore)
-    diff = add_command(sub, "diff", "where two runs first differ, step by step")
+    diff = add_command(sub, "diff", "how two runs differ: settings, contents, then steps")
     diff.add_argument("a", metavar="A.mcap")
     diff.add_argument("b", metavar="B.mcap")
+    diff.add_argument("--json", action="store_true", help="print JSON")
     diff.set_defaults(func=_diff)
     return parser
 
@@ -44,84 +49,68 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _explore(args: argparse.Namespace) -> int:
-    from explorer.replay import (build_recording, format_summary, load_runs, run_names, summary,
-                                 to_json)
+    from explorer.recording import RecordingOptions, Track, build_recording
+    from explorer.runs import load_runs
+    from explorer.stats import run_stats
 
     if not (args.save or args.spawn or args.serve or args.summary or args.json):
         raise ValueError("nothing to do: give --save OUT.rrd, --spawn, --serve or --summary")
+    options = RecordingOptions(colour=args.colour, marker_every=args.marker_every,
+                               tracks=[Track.parse(t) for t in args.track])
     runs = load_runs(args.runs)
-    names = run_names(args.runs)
-    if args.serve and not args.save:
-        import tempfile
-
-        args.save = str(Path(tempfile.mkdtemp(prefix="cgdf-explore-")) / "explore.rrd")
-    if args.save or args.spawn:
-        stream = build_recording(runs, names, args.save, spawn=args.spawn,
-                                 marker_every=args.marker_every)
-        stream.flush()
-        stream.disconnect()
-        if args.save:
-            print(f"{args.save}: {len(runs)} run(s) under " + ", ".join(f"/{n}" for n in names)
-                  + f"; open with: rerun {args.save}")
-    if args.summary or args.json:
-        sums = {n: summary(r) for n, r in zip(names, runs)}
-        if args.json:
-            print(to_json(sums))
-        else:
-            print("\n\n".join(format_summary(n, s) for n, s in sums.items()))
-            if len(runs) == 2:
-                print(_diff_text(names, runs))
+    stats = [run_stats(r.log) for r in runs]
+    workdir = None
     if args.serve:
-        return _serve(args.save, args.web_port, args.grpc_port)
+        from explorer.serve import make_workdir
+
+        workdir = make_workdir()
+    try:
+        rrd = args.save or (workdir / "explore.rrd" if workdir else None)
+        if rrd or args.spawn:
+            stream = build_recording(runs, stats, options, rrd, spawn=args.spawn)
+            stream.flush()
+            stream.disconnect()
+            if args.save:
+                print(f"{args.save}: {len(runs)} run(s): "
+                      + ", ".join(f"/{r.key} ({r.label})" for r in runs)
+                      + f"; open with: rerun {args.save}")
+        if args.summary or args.json:
+            _print_summaries(runs, stats, args.json)
+        if workdir is not None:
+            from explorer.serve import serve
+
+            what = ", ".join(r.label for r in runs)
+            return serve(rrd, args.web_port, args.grpc_port, workdir=workdir, what=what)
+    finally:
+        if workdir is not None and workdir.exists():
+            import shutil
+
+            shutil.rmtree(workdir, ignore_errors=True)
     return 0
 
 
-def _rerun_binary() -> str:
-    """The viewer binary itself (the ``rerun`` script on PATH is a Python wrapper that would
-    outlive a stop signal as an orphaned child)."""
-    try:
-        import rerun_cli
+def _print_summaries(runs, stats, as_json: bool) -> None:
+    from explorer.compare import compare, format_compare, format_summary, summary, to_json
 
-        exe = Path(rerun_cli.__file__).parent / "rerun"
-        if exe.is_file():
-            return str(exe)
-    except ImportError:
-        pass
-    raise FileNotFoundError("the rerun viewer binary (package rerun_cli of rerun-sdk) is missing")
-
-
-def _serve(rrd: str, web_port: int, grpc_port: int) -> int:
-    """The rerun binary's web viewer, bound to loopback (its Python API binds every interface)."""
-    import os
-
-    exe = _rerun_binary()
-    cmd = [exe, "--bind", "127.0.0.1", "--serve-web", "--web-viewer-port", str(web_port),
-           "--port", str(grpc_port), rrd]
-    print(f"serving {rrd} at http://127.0.0.1:{web_port} (Ctrl-C stops)", flush=True)
-    # Become the server (same process): a signal that stops us stops it, no orphan is left.
-    os.execv(exe, cmd)
-    return 1  # not reached
+    sums = {r.key: summary(r, s) for r, s in zip(runs, stats)}
+    pair = compare(runs[0], runs[1], stats[0], stats[1]) if len(runs) == 2 else None
+    if as_json:
+        print(to_json({"runs": sums, **({"compare": pair} if pair else {})}))
+        return
+    print("\n\n".join(format_summary(s) for s in sums.values()))
+    if pair:
+        print("\n" + format_compare(pair))
 
 
 def _diff(args: argparse.Namespace) -> int:
-    from explorer.replay import load_runs, run_names
+    from explorer.compare import compare, format_compare, to_json
+    from explorer.runs import load_runs
+    from explorer.stats import run_stats
 
-    runs = load_runs([args.a, args.b])
-    print(_diff_text(run_names([args.a, args.b]), runs))
+    a, b = load_runs([args.a, args.b])
+    c = compare(a, b, run_stats(a.log), run_stats(b.log))
+    print(to_json(c) if args.json else format_compare(c))
     return 0
-
-
-def _diff_text(names: list[str], runs) -> str:
-    from explorer.replay import first_divergence
-
-    d = first_divergence(*runs)
-    if d["first_step"] is None:
-        return f"{names[0]} and {names[1]}: {d['note']}"
-    if "note" in d:
-        return f"{names[0]} and {names[1]}: {d['note']} (step {d['first_step']})"
-    return (f"{names[0]} and {names[1]} first differ at step {d['first_step']} (k {d['k'][0]:.4f} "
-            f"vs {d['k'][1]:.4f}): mean e′ {d['e_full_mean'][0]:.3f} vs {d['e_full_mean'][1]:.3f}, "
-            f"largest pose change {d['max_pose_change']:.4g}")
 
 
 if __name__ == "__main__":

@@ -1,11 +1,9 @@
 """``cgdf eval A.mcap B.mcap ...``: the metrics of several runs side by side, one row per run,
 each row named by the settings in which the runs differ.
 
-A run's settings come from its metadata (see :func:`run_settings`); a setting differs when the
-runs that record it do not all agree (a samples file records no sampler settings, so those never
-make it differ from its run log). A row's label is its run's differing settings
-(``guidance=part seed=1``), or its path when nothing differs; two rows with one label get their
-paths added. A metric a run cannot support (TG without target regions, FC and GSR without a
+Runs are named as the explorer names them (:mod:`cgdf.runlog.settings`): a row's label is its
+run's differing settings (``guidance=part, seed=1``), or its path's tail when nothing differs.
+A metric a run cannot support (TG without target regions, FC and GSR without a
 mesh, the ranked sets' FC with one-arm sets) is ``-`` in the table and absent from the run's
 metrics, never a default.
 
@@ -22,17 +20,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cgdf import kin
+from cgdf.runlog.settings import differing, run_labels, run_settings
 from cgdf.eval.run_eval import METRICS, RunGrasps, default_metrics, evaluate, load_run_grasps
 
 if TYPE_CHECKING:
     from cgdf.sim import LiftConfig
-
-SCHEDULE_KEYS = ("steps", "fit_steps", "inner_steps", "base_step", "noise_start", "noise_end",
-                 "fit_step")
 
 COLUMNS = (("TG", "tg", "tg"), ("TG kept", "tg", "tg_kept"), ("FC DA²", "fc", "fc_da2"),
            ("FC cone", "fc", "fc_cone"), ("colliding", "fc", "fc_collision"),
@@ -41,45 +36,10 @@ COLUMNS = (("TG", "tg", "tg"), ("TG kept", "tg", "tg_kept"), ("FC DA²", "fc", "
 """The table's share columns: header, the metric that yields it, its key in the metrics."""
 
 
-def run_settings(run: RunGrasps) -> dict:
-    """The settings that tell runs apart, from the run's metadata (``None``: not recorded)."""
-    meta = run.metadata
-    sampler = meta.get("sampler", {})
-    schedule = sampler.get("schedule", {})
-    model, model_hash = meta.get("model"), meta.get("model_hash")
-    return {"input": meta.get("input"), "model": None if model is None else Path(model).stem,
-            "model_hash": None if model_hash is None else str(model_hash)[:8],
-            "arch": meta.get("arch"), "gripper": run.gripper, "guidance": meta.get("guidance"),
-            "regions": len(run.regions), "n_grasps": int(run.object_from_grasp.shape[1]),
-            "seed": meta.get("seed"), "start": sampler.get("start"),
-            "margin": sampler.get("margin"), **{k: schedule.get(k) for k in SCHEDULE_KEYS},
-            "threshold": meta.get("threshold"), "reject_collisions": meta.get("reject_collisions")}
-
-
-def differing(settings: Sequence[dict]) -> dict[str, list]:
-    """Each setting whose recorded values are not all equal, with its value per run; the model's
-    hash only where its file stem does not already differ."""
-    out = {}
-    for key in settings[0]:
-        values = [s.get(key) for s in settings]
-        if len({repr(v) for v in values if v is not None}) > 1:
-            out[key] = values
-    if "model" in out:
-        out.pop("model_hash", None)
-    return out
-
-
-def _value(v) -> str:
-    return "?" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def labels(files: Sequence[str], diff: dict[str, list]) -> list[str]:
-    """Each run's differing ``key=value`` pairs, or its path when none differ; a label that two
-    runs share gets the run's path added."""
-    out = [" ".join(f"{k}={_value(v[i])}" for k, v in diff.items()) or str(f)
-           for i, f in enumerate(files)]
-    return [f"{label} ({f})" if out.count(label) > 1 and label != str(f) else label
-            for label, f in zip(out, files)]
+def settings_of(run: RunGrasps) -> dict:
+    """The run's settings (:func:`cgdf.runlog.settings.run_settings`)."""
+    return run_settings(run.metadata, regions=len(run.regions),
+                        n_grasps=int(run.object_from_grasp.shape[1]))
 
 
 def _supported(run: RunGrasps, asked: tuple[str, ...]) -> tuple[str, ...]:
@@ -98,13 +58,13 @@ def compare_runs(files: Sequence[str | os.PathLike], metrics: tuple[str, ...] | 
     asked = [metrics if metrics is not None else default_metrics(r) for r in runs]
     results = [evaluate(r, _supported(r, a), mu=mu, lift=lift, workers=workers,
                         progress=progress) for r, a in zip(runs, asked)]
-    settings = [run_settings(r) for r in runs]
+    settings = [settings_of(r) for r in runs]
     diff = differing(settings)
     names = [str(f) for f in files]
     return {"metrics": [m for m in METRICS if any(m in a for a in asked)],
             "differing": diff,
             "runs": [{"file": f, "label": label, "settings": s, "metrics": r}
-                     for f, label, s, r in zip(names, labels(names, diff), settings, results)]}
+                     for f, label, s, r in zip(names, run_labels(names, diff), settings, results)]}
 
 
 def _cell(metrics: dict, key: str) -> str:
@@ -126,7 +86,7 @@ def format_comparison(comparison: dict) -> str:
         lines.append("-: the run cannot support the metric (TG needs target regions, FC and GSR "
                      "a mesh, the ranked sets' FC two-arm sets)")
     lines += [f"{run['label']}: {run['file']}" for run in comparison["runs"]
-              if run["file"] not in run["label"]]
+              if run["file"] != run["label"]]
     lines += [f"! {run['label']}: the mesh failed the inside/outside audit; its FC and GSR are "
               "not to be trusted" for run in comparison["runs"]
               if not run["metrics"].get("mesh_sign", {"trusted": True})["trusted"]]

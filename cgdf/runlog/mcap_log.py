@@ -40,16 +40,14 @@ from pathlib import Path
 import numpy as np
 
 from cgdf.runlog import packed, paths
-from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord
+from cgdf.runlog.marker import kept_colours
+from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord, kept_mask
 
 STEP_NS = 1_000_000_000
 FRAME = "object"
 WORLD = "world"
 """The root of the frame tree; :data:`FRAME` sits in it at identity."""
 
-KEPT_COLOUR = (0.15, 0.75, 0.25, 1.0)
-NOT_KEPT_COLOUR = (0.95, 0.45, 0.1, 1.0)
-NO_THRESHOLD_COLOUR = (0.6, 0.6, 0.6, 1.0)
 MESH_COLOUR = (0.8, 0.8, 0.8, 0.5)
 
 STATS_SCHEMA_NAME = "cgdf.RegionStats"
@@ -82,24 +80,6 @@ def log_time(step: int, anchor_ns: int = 0) -> int:
     """Log time of diffusion step ``step`` (0-based) of a run anchored at ``anchor_ns``; the
     run's static content sits at ``anchor_ns``."""
     return int(anchor_ns) + (int(step) + 1) * STEP_NS
-
-
-def kept_mask(e_full: np.ndarray, e_part: np.ndarray, threshold: float) -> np.ndarray:
-    """``e′ < δ`` and, where e″ is defined (not NaN), ``e″ < δ``: the sampler's kept rule."""
-    e_part = np.asarray(e_part)
-    return (np.asarray(e_full) < threshold) & (np.isnan(e_part) | (e_part < threshold))
-
-
-def status_colours(e_full: np.ndarray, e_part: np.ndarray, threshold: float | None
-                   ) -> np.ndarray:
-    """RGBA ``(..., 4)``: :data:`KEPT_COLOUR` where :func:`kept_mask`, else
-    :data:`NOT_KEPT_COLOUR`; :data:`NO_THRESHOLD_COLOUR` everywhere without a threshold. The
-    same energy means the same colour at every step."""
-    shape = np.shape(e_full)
-    if threshold is None:
-        return np.broadcast_to(np.array(NO_THRESHOLD_COLOUR), (*shape, 4)).copy()
-    kept = kept_mask(e_full, e_part, threshold)
-    return np.where(kept[..., None], np.array(KEPT_COLOUR), np.array(NOT_KEPT_COLOUR))
 
 
 def step_stats(record: StepRecord, region: int, threshold: float | None, *,
@@ -193,7 +173,7 @@ class McapRunLog:
                        step_stats(record, i, self._threshold, e_full=e_full, e_part=e_part))
         if self._segments is not None and record.step % self.marker_every == 0:
             self._markers(t, record.object_from_grasp,
-                          status_colours(e_full, e_part, self._threshold))
+                          kept_colours(e_full, e_part, self._threshold))
         self._packed("/cgdf/step", t, {
             "poses": record.object_from_grasp, "e_full": e_full, "e_part": e_part,
             "active_part": record.active_part, "grad_norm": record.grad_norm.astype(np.float32),
@@ -326,18 +306,6 @@ class McapRunLog:
                 for p in pts:
                     line.points.add(x=float(p[0]), y=float(p[1]), z=float(p[2]))
         self._proto(f"/{paths.MARKERS}", t, update)
-
-
-def energy_colours(energy: np.ndarray) -> np.ndarray:
-    """RGBA ``(G, 4)`` from green (lowest energy of the step) to red (highest), rescaled per
-    step; the rerun recording's colours (the MCAP markers use :func:`status_colours`)."""
-    e = np.asarray(energy, dtype=np.float64)
-    finite = np.isfinite(e)
-    if not finite.any():
-        return np.tile([0.5, 0.5, 0.5, 1.0], (len(e), 1))
-    lo, hi = np.quantile(e[finite], [0.05, 0.95])
-    u = np.clip((np.where(finite, e, hi) - lo) / max(hi - lo, 1e-12), 0, 1)
-    return np.stack([u, 1 - u, 0.2 * np.ones_like(u), np.ones_like(u)], axis=1)
 
 
 def _quaternions(r: np.ndarray) -> np.ndarray:

@@ -90,3 +90,10 @@ class RunSummary:
         """Reads :meth:`to_dict`'s form; unknown keys (a newer writer's) are ignored."""
         known = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def kept_mask(e_full: np.ndarray, e_part: np.ndarray, threshold: float) -> np.ndarray:
+    """The sampler's kept rule: e′ under the threshold δ and, where e″ is defined (not NaN: a
+    constrained run's), e″ under δ too."""
+    e_part = np.asarray(e_part)
+    return (np.asarray(e_full) < threshold) & (np.isnan(e_part) | (e_part < threshold))

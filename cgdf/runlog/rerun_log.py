@@ -1,5 +1,7 @@
-"""The sampler's run in rerun: object, regions, gripper markers coloured by energy and energy
-curves on a ``diffusion_step`` timeline, saved to ``.rrd`` or streamed to a viewer."""
+"""The sampler's run in rerun as it happens: object, regions, one gripper marker per grasp
+(green while its energies are under the threshold δ, orange while not) and energy curves on a
+``diffusion_step`` timeline, saved to ``.rrd`` or streamed to a viewer. ``cgdf-explore`` replays
+finished runs with more (comparisons, final statuses, tracks)."""
 
 from __future__ import annotations
 
@@ -8,16 +10,31 @@ import os
 import numpy as np
 
 from cgdf.runlog import paths
-from cgdf.runlog.mcap_log import energy_colours
+from cgdf.runlog.marker import KEPT_COLOUR, gripper_strips, kept_colours, marker_polyline
 from cgdf.runlog.records import RunEnd, RunInfo, StepRecord
 
 TIMELINE = "diffusion_step"
+REGION_COLOURS = [(30, 120, 255), (255, 130, 30), (150, 50, 230), (30, 200, 150)]
 
 
-def gripper_strips(poses: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Marker segments ``(G·S, 2, 3)`` of grippers at ``poses (G, 4, 4)``."""
-    pts = np.einsum("gij,skj->gski", poses[:, :3, :3], segments) + poses[:, None, None, :3, 3]
-    return pts.reshape(-1, 2, 3)
+def region_colour(i: int) -> tuple[int, int, int]:
+    return REGION_COLOURS[i % len(REGION_COLOURS)]
+
+
+def log_object(stream, prefix: str, cloud: np.ndarray, regions: list[np.ndarray],
+               mesh_vertices: np.ndarray | None, mesh_faces: np.ndarray | None) -> None:
+    """The object's cloud, mesh and target regions under ``prefix`` (static)."""
+    import rerun as rr
+
+    stream.log(f"{prefix}/{paths.OBJECT_CLOUD}",
+               rr.Points3D(cloud, radii=0.003, colors=[170, 170, 170]), static=True)
+    if mesh_vertices is not None:
+        stream.log(f"{prefix}/{paths.OBJECT_MESH}",
+                   rr.Mesh3D(vertex_positions=mesh_vertices, triangle_indices=mesh_faces,
+                             albedo_factor=[200, 200, 200, 120]), static=True)
+    for i, r in enumerate(regions):
+        stream.log(f"{prefix}/{paths.region_points(i)}",
+                   rr.Points3D(cloud[r], radii=0.006, colors=region_colour(i)), static=True)
 
 
 class RerunRunLog:
@@ -42,24 +59,18 @@ class RerunRunLog:
         self.stream = stream
         self.prefix = prefix.rstrip("/")
         self.marker_every = marker_every
-        self._segments: np.ndarray | None = None
+        self._polyline: np.ndarray | None = None
+        self._threshold: float | None = None
 
     def _path(self, p: str) -> str:
         return f"{self.prefix}/{p}"
 
     def start(self, info: RunInfo) -> None:
         rr, s = self.rr, self.stream
-        self._segments = info.gripper_segments
-        s.log(self._path(paths.OBJECT_CLOUD), rr.Points3D(info.cloud, radii=0.003,
-                                                      colors=[170, 170, 170]), static=True)
-        if info.mesh_vertices is not None:
-            s.log(self._path(paths.OBJECT_MESH), rr.Mesh3D(vertex_positions=info.mesh_vertices,
-                                                       triangle_indices=info.mesh_faces,
-                                                       albedo_factor=[200, 200, 200, 120]),
-                  static=True)
-        for i, r in enumerate(info.regions):
-            s.log(self._path(paths.region_points(i)),
-                  rr.Points3D(info.cloud[r], radii=0.006, colors=_palette(i)), static=True)
+        if info.gripper_segments is not None:
+            self._polyline = marker_polyline(info.gripper_segments)
+        self._threshold = info.metadata.get("threshold")
+        log_object(s, self.prefix, info.cloud, info.regions, info.mesh_vertices, info.mesh_faces)
         s.log(self._path("run"), rr.TextDocument(_metadata_text(info.metadata),
                                                  media_type="text/markdown"), static=True)
 
@@ -68,12 +79,12 @@ class RerunRunLog:
         s.set_time(TIMELINE, sequence=record.step)
         for i in range(record.object_from_grasp.shape[0]):
             base = self._path(paths.region_grasps(i))
-            if self._segments is not None and record.step % self.marker_every == 0:
-                colours = (energy_colours(record.e_full[i])[:, :3] * 255).astype(np.uint8)
-                seg_colours = np.repeat(colours, len(self._segments), axis=0)
-                s.log(f"{base}/markers", rr.LineStrips3D(
-                    gripper_strips(record.object_from_grasp[i], self._segments), colors=seg_colours,
-                    radii=0.0008))
+            if self._polyline is not None and record.step % self.marker_every == 0:
+                s.log(f"{base}/{paths.MARKERS}", rr.LineStrips3D(
+                    gripper_strips(record.object_from_grasp[i], self._polyline),
+                    colors=self._colours(record.e_full[i], record.e_part[i]), radii=0.0008,
+                    labels=[f"grasp {g}" for g in range(record.e_full.shape[1])],
+                    show_labels=False))
             for name, values in (("e_full", record.e_full[i]), ("e_part", record.e_part[i])):
                 finite = values[np.isfinite(values)]
                 if len(finite):
@@ -89,25 +100,26 @@ class RerunRunLog:
     def finish(self, end: RunEnd) -> None:
         rr, s = self.rr, self.stream
         s.set_time(TIMELINE, sequence=end.summary.steps)
+        if self._polyline is None:
+            return
         for i in range(end.object_from_grasp.shape[0]):
-            if self._segments is not None:
-                kept = end.object_from_grasp[i][end.kept[i]]
-                s.log(self._path(paths.region_final(i)), rr.LineStrips3D(
-                    gripper_strips(kept, self._segments), colors=[40, 200, 80], radii=0.001))
-        for j, grasps in enumerate(end.set_grasps[:5]):
+            kept = end.object_from_grasp[i][end.kept[i]]
+            s.log(self._path(paths.region_final(i)), rr.LineStrips3D(
+                gripper_strips(kept, self._polyline), colors=KEPT_COLOUR, radii=0.001))
+        for rank, grasps in enumerate(end.set_grasps, start=1):
             poses = np.stack([end.object_from_grasp[r, g] for r, g in enumerate(grasps)])
-            if self._segments is not None:
-                s.log(self._path(f"final/sets/{j}"), rr.LineStrips3D(
-                    gripper_strips(poses, self._segments), colors=[250, 200, 30], radii=0.002))
+            s.log(self._path(f"final/sets/{rank}"), rr.LineStrips3D(
+                gripper_strips(poses, self._polyline), colors=[250, 200, 30], radii=0.002,
+                labels=[f"set {rank}"] * len(poses)))
+
+    def _colours(self, e_full: np.ndarray, e_part: np.ndarray) -> np.ndarray:
+        """Kept (under δ) or not, at this step: one meaning at every step."""
+        return (kept_colours(e_full, e_part, self._threshold)[:, :3] * 255).round().astype(np.uint8)
 
     def close(self) -> None:
         if self._owns_stream:  # a shared stream is closed by its owner
             self.stream.flush()
             self.stream.disconnect()
-
-
-def _palette(i: int) -> list[int]:
-    return [[30, 120, 255], [255, 130, 30], [150, 50, 230], [30, 200, 150]][i % 4]
 
 
 def _metadata_text(metadata: dict) -> str:

@@ -7,8 +7,8 @@ import json
 import re
 
 from cgdf.cli import main
-from cgdf.eval.compare import differing, labels
 from cgdf.eval.run_eval import evaluate, format_report, load_run_grasps
+from cgdf.runlog.settings import differing, run_labels
 
 FAST = ("tg", "fc", "se")
 
@@ -48,11 +48,11 @@ def test_runs_differing_in_guidance_get_one_row_each(runs, naive_run, capsys):
 def test_seeds_label_rows_and_an_unconstrained_run_shows_dashes(runs, capsys):
     files = [runs["a"], runs["b"], runs["free"]]
     report = _json([*files, "--metrics", "tg,se"], capsys)
-    assert report["differing"] == {"guidance": ["part", "part", "none"],
-                                   "regions": [2, 2, 0], "seed": [1, 2, 1]}
+    assert report["differing"] == {"guidance": ["part", "part", "none"], "seed": [1, 2, 1],
+                                   "regions": [2, 2, 0]}
     assert [r["label"] for r in report["runs"]] == [
-        "guidance=part regions=2 seed=1", "guidance=part regions=2 seed=2",
-        "guidance=none regions=0 seed=1"]
+        "guidance=part, seed=1, regions=2", "guidance=part, seed=2, regions=2",
+        "guidance=none, seed=1, regions=0"]
     free = report["runs"][2]["metrics"]
     assert "tg" not in free and free["se"] == evaluate(load_run_grasps(runs["free"]), ("se",))["se"]
     assert report["runs"][1]["metrics"]["tg"] == evaluate(load_run_grasps(runs["b"]), ("tg",))["tg"]
@@ -61,10 +61,10 @@ def test_seeds_label_rows_and_an_unconstrained_run_shows_dashes(runs, capsys):
     out = capsys.readouterr().out
     header, *rows = _table(out, 3)
     assert header == ["run", "grasps", "TG", "TG kept", "SE"]
-    assert rows[2] == ["guidance=none regions=0 seed=1", "8", "-", "-", f"{free['se']:.1%}"]
+    assert rows[2] == ["guidance=none, seed=1, regions=0", "8", "-", "-", f"{free['se']:.1%}"]
     assert "-" not in rows[0] + rows[1]
     assert "-: the run cannot support the metric" in out
-    assert f"guidance=part regions=2 seed=2: {runs['b']}" in out
+    assert f"guidance=part, seed=2, regions=2: {runs['b']}" in out
 
 
 def test_runs_that_differ_in_nothing_are_named_by_their_paths(runs, capsys):
@@ -76,10 +76,9 @@ def test_runs_that_differ_in_nothing_are_named_by_their_paths(runs, capsys):
     assert report["runs"][1]["settings"]["steps"] is None
     assert report["runs"][0]["settings"]["steps"] == 6
     assert report["metrics"] == ["se"]
-    # Two of three runs sharing a label get their paths added.
+    # Two of three runs sharing a label get their path tails added.
     report = _json([runs["a"], runs["a_again"], runs["b"], "--metrics", "se"], capsys)
-    assert [r["label"] for r in report["runs"]] == [
-        f"seed=1 ({runs['a']})", f"seed=1 ({runs['a_again']})", "seed=2"]
+    assert [r["label"] for r in report["runs"]] == ["seed=1 (a)", "seed=1 (a_again)", "seed=2"]
 
 
 def test_several_runs_with_gsr_by_default(runs, capsys):
@@ -125,7 +124,10 @@ def test_differing_settings_and_labels():
                 {"model": "b", "model_hash": "2", "seed": 0, "steps": 6, "x": 0.25}]
     diff = differing(settings)
     assert diff == {"model": ["a", "b"], "x": [0.5, 0.25]}  # a hash only where stems agree
-    assert labels(["p", "q"], diff) == ["model=a x=0.5", "model=b x=0.25"]
+    assert run_labels(["p", "q"], diff) == ["model=a, x=0.5", "model=b, x=0.25"]
     settings[1]["model"] = "a"
     assert differing(settings) == {"model_hash": ["1", "2"], "x": [0.5, 0.25]}
-    assert labels(["p", "q"], {"seed": [None, 3]}) == ["seed=?", "seed=3"]
+    assert run_labels(["p", "q"], {"seed": [None, 3]}) == ["seed=?", "seed=3"]
+    # Nothing differs: the shortest path tails that tell the runs apart.
+    assert run_labels(["x/a/run.mcap", "y/b/run.mcap"], {}) == ["a/run", "b/run"]
+    assert run_labels(["x/a.mcap", "x/b.mcap"], {}) == ["a", "b"]

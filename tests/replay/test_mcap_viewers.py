@@ -17,8 +17,8 @@ from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from cgdf.runlog import packed
-from cgdf.runlog.mcap_log import (KEPT_COLOUR, NO_THRESHOLD_COLOUR, NOT_KEPT_COLOUR, McapRunLog,
-                                  read_run)
+from cgdf.runlog.marker import KEPT_COLOUR, NO_THRESHOLD_COLOUR, NOT_KEPT_COLOUR
+from cgdf.runlog.mcap_log import McapRunLog, read_run
 from cgdf.runlog.records import RunInfo, StepRecord
 
 PROTO = {c.DESCRIPTOR.full_name: c for c in (PointCloud, PosesInFrame, SceneUpdate,
