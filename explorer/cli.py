@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 
 from cgdf.commandline import HelpFormatter, add_command, dispatch, subcommands
 from explorer import __version__
@@ -49,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _explore(args: argparse.Namespace) -> int:
-    from explorer.recording import RecordingOptions, Track, build_recording
+    from explorer.recording import RecordingOptions, Track
     from explorer.runs import load_runs
     from explorer.stats import run_stats
 
@@ -65,15 +67,14 @@ def _explore(args: argparse.Namespace) -> int:
 
         workdir = make_workdir()
     try:
-        rrd = args.save or (workdir / "explore.rrd" if workdir else None)
+        rrd = Path(args.save) if args.save else (workdir / "explore.rrd" if workdir else None)
         if rrd or args.spawn:
-            stream = build_recording(runs, stats, options, rrd, spawn=args.spawn)
-            stream.flush()
-            stream.disconnect()
-            if args.save:
+            _record(runs, stats, options, rrd, args.spawn)
+            if args.save:  # on stderr when stdout carries JSON
                 print(f"{args.save}: {len(runs)} run(s): "
                       + ", ".join(f"/{r.key} ({r.label})" for r in runs)
-                      + f"; open with: rerun {args.save}")
+                      + f"; open with: rerun {args.save}",
+                      file=sys.stderr if args.json else sys.stdout)
         if args.summary or args.json:
             _print_summaries(runs, stats, args.json)
         if workdir is not None:
@@ -87,6 +88,24 @@ def _explore(args: argparse.Namespace) -> int:
 
             shutil.rmtree(workdir, ignore_errors=True)
     return 0
+
+
+def _record(runs, stats, options, out: Path | None, spawn: bool) -> None:
+    """The recording, written under a temporary name and renamed once complete (a failure
+    leaves no half-written ``out``, and an existing one untouched)."""
+    from explorer.recording import build_recording
+
+    partial = None if out is None else out.with_name(out.name + ".partial")
+    try:
+        stream = build_recording(runs, stats, options, partial, spawn=spawn)
+        stream.flush()
+        stream.disconnect()
+    except BaseException:
+        if partial is not None:
+            partial.unlink(missing_ok=True)
+        raise
+    if partial is not None:
+        os.replace(partial, out)
 
 
 def _print_summaries(runs, stats, as_json: bool) -> None:

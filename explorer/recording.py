@@ -109,7 +109,8 @@ def blueprint(runs: list[Run], stats: list[RunStats], tracks: bool):
 
 
 def legend(runs: list[Run], options: RecordingOptions, scale: EnergyScale, align: bool) -> str:
-    threshold = runs[0].log.metadata.get("threshold")
+    thresholds = {r.log.metadata.get("threshold") for r in runs}
+    threshold = thresholds.pop() if len(thresholds) == 1 else None  # one δ, or none to show
     n = max(len(r.log.regions) for r in runs)
     lines = ["## Runs", ""]
     lines += [f"- {colour_name(r.colour)}: **{r.label}**" for r in runs]

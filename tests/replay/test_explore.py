@@ -259,3 +259,16 @@ def test_truncated_and_foreign_files(runs, tmp_path, capsys):
     assert "not an MCAP file" in capsys.readouterr().err
     assert main([str(runs["a"])]) == 2
     assert "nothing to do" in capsys.readouterr().err
+
+
+def test_a_failed_save_leaves_the_named_file_alone_and_json_stays_pure(runs, tmp_path, capsys):
+    out = tmp_path / "mine.rrd"
+    out.write_bytes(b"an earlier recording")
+    assert main([str(runs["a"]), "--save", str(out), "--track", "99"]) == 2
+    assert "--track 99" in capsys.readouterr().err
+    assert out.read_bytes() == b"an earlier recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.rrd"]  # no .partial left
+    assert main([str(runs["a"]), "--save", str(out), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["runs"] and str(out) in captured.err
+    assert out.stat().st_size > 1000 and not out.with_name("mine.rrd.partial").exists()
