@@ -87,6 +87,8 @@ def format_comparison(comparison: dict) -> str:
                      "a mesh, the ranked sets' FC two-arm sets)")
     lines += [f"{run['label']}: {run['file']}" for run in comparison["runs"]
               if run["file"] != run["label"]]
+    lines += [f"! {run['label']}: run log: {p}" for run in comparison["runs"]
+              for p in run["metrics"].get("log_problems", [])]
     lines += [f"! {run['label']}: the mesh failed the inside/outside audit; its FC and GSR are "
               "not to be trusted" for run in comparison["runs"]
               if not run["metrics"].get("mesh_sign", {"trusted": True})["trusted"]]

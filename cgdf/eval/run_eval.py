@@ -39,6 +39,9 @@ class RunGrasps:
     """The gripper the grasps were sampled for (the model's), from the run's metadata."""
     metadata: dict = field(default_factory=dict)
     """The run's metadata as written by ``cgdf sample`` (a samples file's lacks the sampler's)."""
+    problems: list[str] = field(default_factory=list)
+    """What the run log's reader found wrong (damaged chunks, missing steps); the final grasps
+    themselves were read whole, or the run would have been refused."""
 
 
 def load_run_grasps(path: str | os.PathLike) -> RunGrasps:
@@ -62,7 +65,8 @@ def load_run_grasps(path: str | os.PathLike) -> RunGrasps:
     if log.mesh_vertices is not None:
         mesh = kin.Mesh(log.mesh_vertices, log.mesh_faces)
     return RunGrasps(log.final.object_from_grasp, log.final.kept, log.cloud, log.regions,
-                     log.final.set_grasps, mesh, _gripper(log.metadata, path), log.metadata)
+                     log.final.set_grasps, mesh, _gripper(log.metadata, path), log.metadata,
+                     list(log.problems))
 
 
 def _gripper(metadata: dict, path: Path) -> str:
@@ -122,6 +126,8 @@ def evaluate(run: RunGrasps, metrics: tuple[str, ...] = METRICS, *, mu: float = 
     if unknown:
         raise ValueError(f"metrics: unknown {sorted(unknown)}; known: {list(METRICS)}")
     out: dict = {"grasps": int(run.kept.size), "regions": len(run.regions)}
+    if run.problems:
+        out["log_problems"] = list(run.problems)
     if run.mesh is not None and {"fc", "gsr"} & set(metrics):
         out["mesh_sign"] = sign_record(run.mesh)
     if "tg" in metrics:
@@ -211,6 +217,7 @@ def format_report(path: str, r: dict) -> str:
                                      else ")"))
     if "se" in r:
         lines.append(f"  SE  {r['se']:.1%} kept by the energy threshold")
+    lines += [f"  ! run log: {p}" for p in r.get("log_problems", [])]
     sign = r.get("mesh_sign")
     if sign is not None:
         lines.append(f"  mesh inside/outside: {sign['method']} ({sign['certified_faces']} of "

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 from pathlib import Path
@@ -41,6 +42,11 @@ def model_hash(path: str | os.PathLike) -> str:
     return h.hexdigest()[:16]
 
 
+HASH_KEY = "content_sha256"
+"""Where a checkpoint keeps the hash of its own contents (checked on every read; checkpoints
+written before it existed have none and are read as they are)."""
+
+
 def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *,
                     extra: dict | None = None) -> Path:
     """Writes atomically (temporary file, then rename).
@@ -54,6 +60,7 @@ def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *,
     problem = non_finite(payload)
     if problem:
         raise CheckpointError(f"{path}: not written, {problem}")
+    payload[HASH_KEY] = content_hash(payload)
     tmp = path.with_name(path.name + ".part")
     torch.save(payload, tmp)
     os.replace(tmp, path)
@@ -76,7 +83,39 @@ def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu")
                               f"({type(exc).__name__}: {exc})") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a CGDF checkpoint (format {FORMAT!r} expected)")
+    stored = payload.get(HASH_KEY)
+    if stored is not None and stored != content_hash(payload):
+        raise CheckpointError(f"{path}: damaged (its contents do not match the hash stored "
+                              f"beside them)")
     return payload
+
+
+def content_hash(payload: dict) -> str:
+    """SHA-256 of everything in a checkpoint but the stored hash: tensors by name, dtype, shape
+    and bytes (wherever they sit: weights, optimiser state), other values as JSON."""
+    h = hashlib.sha256()
+    _feed(h, {k: v for k, v in payload.items() if k != HASH_KEY})
+    return h.hexdigest()
+
+
+def _feed(h, obj) -> None:
+    if isinstance(obj, torch.Tensor):
+        t = obj.detach().cpu().contiguous().reshape(-1)
+        h.update(f"T|{t.dtype}|{tuple(obj.shape)}|".encode())
+        h.update(t.view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    elif isinstance(obj, dict):
+        h.update(b"{")
+        for key in sorted(obj, key=str):
+            h.update(f"{key!s}:".encode())
+            _feed(h, obj[key])
+        h.update(b"}")
+    elif isinstance(obj, (list, tuple)):
+        h.update(b"[")
+        for item in obj:
+            _feed(h, item)
+        h.update(b"]")
+    else:
+        h.update(json.dumps(obj, default=repr).encode())
 
 
 def load_model(path: str | os.PathLike,

@@ -42,12 +42,14 @@ class JsonMcapLog:
 
 
 def read_json_log(path: str | Path, problems: list[str] | None = None) -> dict[str, list[dict]]:
-    """Every record by topic, in log order. A log still being written, or cut short by a killed
-    run, has no index: its complete records are read in file order, and what was wrong is
-    appended to ``problems``."""
+    """Every record by topic, in file (= log) order. A log still being written, cut short by a
+    killed run, or damaged keeps its readable records; what was wrong is appended to
+    ``problems``."""
     from cgdf.runlog.mcap_log import read_messages
 
-    messages, _ = read_messages(path, problems if problems is not None else [])
+    problems = problems if problems is not None else []
+    messages, _, damaged = read_messages(path, problems)
+    problems += [d.describe() for d in damaged]
     out: dict[str, list[dict]] = {}
     for topic, data in messages:
         out.setdefault(topic, []).append(json.loads(data))

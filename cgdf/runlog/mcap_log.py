@@ -350,11 +350,13 @@ class RunLog:
 
 
 def read_run(path: str | os.PathLike) -> RunLog:
-    """Reads a run log: indexed when the file is complete, record by record otherwise.
+    """Reads a run log record by record, checking every chunk's checksum: a damaged chunk is
+    reported (its byte offset and steps) and skipped, and the rest is still read. ``complete``
+    holds only when the file is whole and every step from 0 to the final record is there once.
 
     Raises:
         FileNotFoundError: no such file.
-        RunLogError: not an MCAP file, or an MCAP file without our run records.
+        RunLogError: not an MCAP file, or an MCAP file without a readable run record.
     """
     path = Path(path)
     if not path.is_file():
@@ -364,9 +366,8 @@ def read_run(path: str | os.PathLike) -> RunLog:
     if magic != b"\x89MCAP0\r\n":
         raise RunLogError(f"{path}: not an MCAP file")
     problems: list[str] = []
-    messages, indexed = read_messages(path, problems)
-    run = None
-    steps, final = [], None
+    messages, whole, damaged = read_messages(path, problems)
+    run, steps, final = None, [], None
     for topic, data in messages:
         if topic not in ("/cgdf/run", "/cgdf/step", "/cgdf/final"):
             continue
@@ -378,25 +379,58 @@ def read_run(path: str | os.PathLike) -> RunLog:
                 steps.append(_step_record(arrays, attrs))
             else:
                 final = _run_end(arrays, attrs)
-        except (packed.PackedError, KeyError, TypeError) as exc:
-            problems.append(f"{topic}: {exc}")
+        except Exception as exc:  # noqa: BLE001 - any damage to a record is reported, not raised
+            problems.append(f"{topic}: unreadable record ({type(exc).__name__}: {exc})")
     if run is None:
-        if not indexed:
-            raise RunLogError(f"{path}: the file ends before the run's first record is complete "
-                              f"({'; '.join(problems)})")
-        raise RunLogError(f"{path}: an MCAP file, but not a cgdf run log (no /cgdf/run record)")
+        problems += [d.describe(0) for d in damaged]
+        detail = f" ({'; '.join(problems)})" if problems else ""
+        if not whole:
+            raise RunLogError(f"{path}: the file ends or is damaged before the run's first "
+                              f"record is complete{detail}")
+        raise RunLogError(f"{path}: an MCAP file, but not a cgdf run log (no readable /cgdf/run "
+                          f"record){detail}")
     arrays, attrs = run
+    problems += [d.describe(attrs.get("time_anchor_ns", 0)) for d in damaged]
     regions = []
     if "region_sizes" in arrays:
         regions = np.split(arrays["region_indices"], np.cumsum(arrays["region_sizes"])[:-1])
     steps.sort(key=lambda s: s.step)
-    if final is None:
-        problems.append(f"no final record: the run stopped after {len(steps)} step(s)")
+    contiguous = _check_steps(steps, final, problems)
     return RunLog(path, attrs.get("metadata", {}), arrays["cloud"], list(regions),
                   attrs.get("region_names", []), arrays.get("mesh_vertices"),
                   arrays.get("mesh_faces"), arrays.get("gripper_segments"), steps,
-                  final, indexed and final is not None, problems,
+                  final, whole and contiguous and final is not None and not problems, problems,
                   time_anchor_ns=attrs.get("time_anchor_ns"))
+
+
+def _check_steps(steps: list[StepRecord], final: RunEnd | None, problems: list[str]) -> bool:
+    """Whether the steps are 0, 1, …, N − 1, each once, and N is what the final record says."""
+    numbers = [s.step for s in steps]
+    ok = numbers == list(range(len(numbers)))
+    if not ok:
+        missing = sorted(set(range(max(numbers, default=-1) + 1)) - set(numbers))
+        repeated = sorted({n for n in numbers if numbers.count(n) > 1})
+        problems.append(f"steps not 0…N−1 once each (missing {_ranges(missing) or 'none'}, "
+                        f"repeated {_ranges(repeated) or 'none'})")
+    if final is None:
+        problems.append(f"no final record: the run stopped after {len(steps)} step(s)")
+    elif final.summary.steps != len(steps):
+        problems.append(f"the final record counts {final.summary.steps} steps, the file holds "
+                        f"{len(steps)}")
+        ok = False
+    return ok
+
+
+def _ranges(numbers: list[int]) -> str:
+    """``[1, 2, 3, 7]`` → ``1–3, 7``."""
+    out, i = [], 0
+    while i < len(numbers):
+        j = i
+        while j + 1 < len(numbers) and numbers[j + 1] == numbers[j] + 1:
+            j += 1
+        out.append(str(numbers[i]) if i == j else f"{numbers[i]}–{numbers[j]}")
+        i = j + 1
+    return ", ".join(out)
 
 
 def _step_record(arrays: dict, attrs: dict) -> StepRecord:
@@ -417,30 +451,68 @@ def _run_end(arrays: dict, attrs: dict) -> RunEnd:
                   summary=RunSummary.from_dict(attrs["summary"]))
 
 
-def read_messages(path: str | os.PathLike, problems: list[str]):
-    """``(topic, data)`` in log-time order; the index when present, else the records in file
-    order up to the first damaged one."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
+@dataclass
+class DamagedChunk:
+    """A chunk that failed to decompress or its checksum: where it is and what it held."""
 
+    offset: int
+    start_ns: int
+    end_ns: int
+    why: str
+
+    def describe(self, anchor_ns: int | None = None) -> str:
+        """One line naming the byte offset and, for a run log (``anchor_ns`` given), the
+        diffusion steps (1 s each after the run's anchor) whose messages it held."""
+        held = ""
+        if anchor_ns is not None:
+            first = (self.start_ns - anchor_ns) // STEP_NS - 1
+            last = (self.end_ns - anchor_ns) // STEP_NS - 1
+            held = f" (steps {first}–{last})" if -1 <= first <= last < 10**7 else \
+                " (steps unknown)"
+        return f"the chunk at byte {self.offset}{held} is damaged ({self.why}); skipped"
+
+
+def read_messages(path: str | os.PathLike, problems: list[str]):
+    """``(topic, data)`` of every message in file order, whether the file is whole (it reaches
+    its footer with the data section's checksum right), and the damaged chunks. Each chunk is
+    decompressed and checked against its CRC on its own, so a damaged one is skipped and the
+    rest still read; damage that breaks the record framing ends the reading there (reported in
+    ``problems``)."""
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Channel, Chunk, Footer, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    out, topics, whole, damaged = [], {}, False, []
     with open(path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True, validate_crcs=True)
+        offset = f.tell()
         try:
-            reader = make_reader(f)
-            out = [(ch.topic, msg.data) for _, ch, msg in reader.iter_messages(log_time_order=True)]
-            return out, True
-        except (McapError, EOFError, ValueError, OSError) as exc:
-            problems.append(f"no index ({type(exc).__name__}: {exc}); read the records in order")
-    out, topics = [], {}
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                elif isinstance(record, Message) and record.channel_id in topics:
-                    out.append((topics[record.channel_id], record.data))
-        except Exception as exc:  # noqa: BLE001 - a truncated record can fail in many ways
-            problems.append(f"file ends inside a record ({type(exc).__name__}); "
-                            f"kept {len(out)} complete messages")
-    return out, False
+            for record in reader.records:
+                inner = [record]
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except Exception as exc:  # noqa: BLE001 - zstd, CRC, framing errors alike
+                        damaged.append(DamagedChunk(offset, record.message_start_time,
+                                                    record.message_end_time, _why(exc)))
+                        inner = []
+                for r in inner:
+                    if isinstance(r, Channel):
+                        topics[r.id] = r.topic
+                    elif isinstance(r, Message) and r.channel_id in topics:
+                        out.append((topics[r.channel_id], r.data))
+                whole = isinstance(record, Footer)
+                offset = f.tell()
+        except EndOfFile:
+            problems.append(f"no index: the file ends inside a record at byte {offset} (a run "
+                            f"that was stopped, or a cut copy)")
+        except Exception as exc:  # noqa: BLE001 - a damaged record fails in many ways
+            problems.append(f"unreadable from byte {offset} on ({_why(exc)}); kept the "
+                            f"{len(out)} messages before it")
+    if not whole and not problems:
+        problems.append("no index: the file ends before its summary (a run that was stopped)")
+    return out, whole, damaged
+
+
+def _why(exc: Exception) -> str:
+    return f"{type(exc).__name__}: {exc}"[:200]

@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from cgdf.model.checkpoint import CheckpointError, data_fingerprint, load_model, read_checkpoint
+from cgdf.model.checkpoint import (HASH_KEY, CheckpointError, content_hash, data_fingerprint,
+                                   load_model, read_checkpoint)
 from cgdf.model import GraspEnergyModel
 from cgdf.runlog.json_log import read_json_log
 from cgdf.cli import main
@@ -105,6 +106,7 @@ def test_resume_on_other_data_is_refused(tiny_data, tmp_path):
     Trainer(tiny_data, tmp_path, TINY, replace(QUICK, steps=1)).run(progress=False)
     payload = read_checkpoint(tmp_path / "last.pt")
     payload["data_fingerprint"] = "0" * 16
+    payload[HASH_KEY] = content_hash(payload)
     torch.save(payload, tmp_path / "last.pt")
     with pytest.raises(ValueError, match="trained on other data"):
         Trainer(tiny_data, tmp_path, TINY, QUICK, resume=True)
@@ -134,6 +136,7 @@ def test_bad_checkpoints_are_rejected_clearly(tiny_data, tmp_path):
     mismatched = tmp_path / "mismatched.pt"
     payload = read_checkpoint(good)
     payload["model_config"] = {**payload["model_config"], "mlp_hidden": 48}
+    payload[HASH_KEY] = content_hash(payload)  # a consistent file that describes another model
     torch.save(payload, mismatched)
     with pytest.raises(CheckpointError, match="does not match the model it describes"):
         load_model(mismatched)
@@ -145,11 +148,13 @@ def test_bad_checkpoints_are_rejected_clearly(tiny_data, tmp_path):
     payload = read_checkpoint(good)
     name = next(iter(payload["model"]))
     payload["model"][name] = torch.full_like(payload["model"][name], float("nan"))
+    payload[HASH_KEY] = content_hash(payload)
     torch.save(payload, nan)
     with pytest.raises(CheckpointError, match=f"weight tensors are not finite \\({name}"):
         load_model(nan)
-    payload = read_checkpoint(good)
-    torch.save({**payload, "energy_threshold": float("nan")}, nan)
+    payload = {**read_checkpoint(good), "energy_threshold": float("nan")}
+    payload[HASH_KEY] = content_hash(payload)
+    torch.save(payload, nan)
     with pytest.raises(CheckpointError, match="energy threshold is not finite"):
         load_model(nan)
 
@@ -576,3 +581,29 @@ def test_a_training_log_reads_back_while_still_open(tmp_path):
     assert problems and "no index" in problems[0]
     log.close()
     assert len(read_json_log(tmp_path / "train.mcap")["/train"]) == 200
+
+
+def test_a_checkpoint_whose_contents_changed_is_refused(tmp_path):
+    """A hash of the contents is stored beside them and checked on every read."""
+    from cgdf.model.checkpoint import HASH_KEY, CheckpointError, load_model, save_checkpoint
+    from cgdf.model.energy import GraspEnergyModel
+    from tests.model.conftest import TINY
+
+    model = GraspEnergyModel.from_config(TINY)
+    path = save_checkpoint(tmp_path / "m.pt", model, extra={"energy_threshold": -1.0})
+    load_model(path)  # sound
+    payload = torch.load(path, weights_only=True)
+    assert len(payload[HASH_KEY]) == 64
+    name = next(iter(payload["model"]))
+    payload["model"][name] = payload["model"][name] + 1e-3  # one weight tensor nudged
+    torch.save(payload, tmp_path / "nudged.pt")
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_model(tmp_path / "nudged.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["energy_threshold"] = 5.0
+    torch.save(payload, tmp_path / "threshold.pt")
+    with pytest.raises(CheckpointError, match="damaged"):
+        load_model(tmp_path / "threshold.pt")
+    del payload[HASH_KEY]  # written before hashes existed: read as it is
+    torch.save(payload, tmp_path / "old.pt")
+    load_model(tmp_path / "old.pt")

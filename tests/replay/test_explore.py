@@ -250,7 +250,7 @@ def test_truncated_and_foreign_files(runs, tmp_path, capsys):
     head = tmp_path / "head.mcap"
     head.write_bytes(data[:200])
     assert main([str(head), "--summary"]) == 2
-    assert "ends before the run's first record" in capsys.readouterr().err
+    assert "before the run's first record is complete" in capsys.readouterr().err
     assert main([str(cut), "--save", str(tmp_path / "cut.rrd")]) == 0
     assert main(["diff", str(cut), str(runs["a"])]) == 0
     other = tmp_path / "notes.mcap"
