@@ -29,6 +29,9 @@ def register(sub) -> None:
                       help="dual-arm pairs per object")
     _holdout_argument(make)
     make.add_argument("--workers", type=int, default=1, help="worker processes")
+    make.add_argument("--overwrite", action="store_true",
+                      help="recompute every object, also where --out was made with other "
+                           "settings (refused without it)")
     make.add_argument("--shard", default="0/1", metavar="I/N",
                       help="label only objects I, I+N, I+2N, ... (one command per machine)")
     seed_argument(make)
@@ -83,7 +86,7 @@ def _make(args: argparse.Namespace) -> int:
     results = make_dataset(args.out, specs, workers=args.workers,
                            config=LabelConfig(target_pairs=args.pairs),
                            holdout=_holdout(args.holdout), seed=args.seed,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, overwrite=args.overwrite)
     _print_make_summary(args.out, results)
     return 0
 

@@ -18,7 +18,8 @@ Our extras::
     cgdf/friction_cone/epsilon   (N,)      Ferrari–Canny epsilon
     cgdf/mesh/{vertices, faces, part_ids}  the object in the centered metric frame
     cgdf attrs: generator_version, seed, gripper, config, stats (JSON), name, category,
-                source, part_names (JSON), centroid (file units)
+                source, part_names (JSON), centroid (file units); scale_rule (mesh files
+                of ``dataset make``)
 
 A real DA² file has no ``cgdf`` group: its mesh is read from ``object/file`` under a mesh
 directory, centered at its area-weighted centroid and scaled by ``object/scale``.
@@ -90,10 +91,12 @@ class GraspFile:
 def write_grasp_file(
     path: str | os.PathLike, obj: ObjectMesh, labels: PairLabels, *,
     config: LabelConfig, seed: int, object_file: str, sign: dict | None = None,
+    attrs: dict | None = None,
 ) -> Path:
     """Writes atomically: a temporary file renamed into place, so a killed run never leaves a
     half-written file where a finished one is expected. ``sign`` is the mesh's inside/outside
-    record (:func:`cgdf.grasp.sign_record`), kept beside the labels made with it."""
+    record (:func:`cgdf.grasp.sign_record`), kept beside the labels made with it; ``attrs`` are
+    further attributes of the ``cgdf`` group."""
     import h5py
 
     path = Path(path)
@@ -126,6 +129,7 @@ def write_grasp_file(
         )
         if sign is not None:
             ours.attrs["sign"] = json.dumps(sign)
+        ours.attrs.update(attrs or {})
     os.replace(tmp, path)
     return path
 
