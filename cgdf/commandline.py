@@ -73,7 +73,8 @@ def add_command(sub, name: str, help: str, **kwargs) -> argparse.ArgumentParser:
 
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
     """Parses ``argv`` and runs the chosen command's ``func``; with no command, prints the help.
-    A user's mistake (``ValueError``, ``FileNotFoundError``) is one line on stderr, status 2."""
+    A user's mistake (``ValueError``, ``FileNotFoundError``) is one line on stderr, status 2;
+    Ctrl-C one line, status 130 (commands close what they were writing on the way out)."""
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
@@ -83,6 +84,9 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> 
     except (ValueError, FileNotFoundError) as exc:
         print(f"{args.prog}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{args.prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 def defaults(cls) -> dict:

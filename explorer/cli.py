@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 from cgdf.commandline import HelpFormatter, add_command, dispatch, subcommands
+from cgdf.outputs import check_outputs, require_suffix
 from explorer import __version__
 
 
@@ -22,6 +22,7 @@ def make_parser() -> argparse.ArgumentParser:
                                         "`cgdf-explore RUN.mcap ...`)")
     replay.add_argument("runs", nargs="+", metavar="RUN.mcap", help="run logs to replay")
     replay.add_argument("--save", metavar="OUT.rrd", help="write the recording (with blueprint)")
+    replay.add_argument("--overwrite", action="store_true", help="replace an existing --save file")
     replay.add_argument("--spawn", action="store_true", help="open the native rerun viewer")
     replay.add_argument("--serve", action="store_true",
                         help="serve the web viewer (from the rerun wheel) on 127.0.0.1 only")
@@ -57,6 +58,9 @@ def _explore(args: argparse.Namespace) -> int:
 
     if not (args.save or args.spawn or args.serve or args.summary or args.json):
         raise ValueError("nothing to do: give --save OUT.rrd, --spawn, --serve or --summary")
+    require_suffix("--save", args.save, ".rrd")
+    check_outputs({"--save": args.save}, {f"run {i + 1}": p for i, p in enumerate(args.runs)},
+                  overwrite=args.overwrite)
     options = RecordingOptions(colour=args.colour, marker_every=args.marker_every,
                                tracks=[Track.parse(t) for t in args.track])
     runs = load_runs(args.runs)
@@ -93,19 +97,21 @@ def _explore(args: argparse.Namespace) -> int:
 def _record(runs, stats, options, out: Path | None, spawn: bool) -> None:
     """The recording, written under a temporary name and renamed once complete (a failure
     leaves no half-written ``out``, and an existing one untouched)."""
+    from cgdf.outputs import StagedFile
     from explorer.recording import build_recording
 
-    partial = None if out is None else out.with_name(out.name + ".partial")
+    staged = None if out is None else StagedFile(out, overwrite=True)  # checked by the caller
     try:
-        stream = build_recording(runs, stats, options, partial, spawn=spawn)
+        stream = build_recording(runs, stats, options, staged and staged.partial, spawn=spawn)
         stream.flush()
         stream.disconnect()
     except BaseException:
-        if partial is not None:
-            partial.unlink(missing_ok=True)
+        if staged is not None:
+            staged.abandon()
+            staged.partial.unlink(missing_ok=True)
         raise
-    if partial is not None:
-        os.replace(partial, out)
+    if staged is not None:
+        staged.commit()
 
 
 def _print_summaries(runs, stats, as_json: bool) -> None:

@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # part and parts of lower rank only. Rank 0 holds leaves that import nothing of ours above kin.
 RANKS = {
     "_kin": 0, "kin": 0, "config_checks": 0, "progress": 0, "commandline": 0, "checkpoints": 0,
+    "outputs": 0,
     "runlog": 1,
     "grasp": 2,
     "objects": 3,
@@ -27,7 +28,8 @@ RANKS = {
     "geometry_demo": 11,
     "cli": 12,
 }
-EXPLORER_MAY_IMPORT = {"kin", "_kin", "grasp", "runlog", "commandline", "progress", "config_checks"}
+EXPLORER_MAY_IMPORT = {"kin", "_kin", "grasp", "runlog", "commandline", "progress", "config_checks",
+                       "outputs"}
 
 
 def _our_imports(path: Path) -> list[tuple[int, str]]:

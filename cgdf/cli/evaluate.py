@@ -12,6 +12,7 @@ from cgdf.cli.options import (add_command, defaults, lift_arguments, lift_from,
                               progress_argument, schedule_arguments, schedule_from,
                               seed_argument, start_argument, subcommands)
 from cgdf.eval.table import TableConfig
+from cgdf.outputs import check_outputs, require_suffix
 
 
 def register(sub) -> None:
@@ -33,6 +34,7 @@ def register(sub) -> None:
     run.add_argument("--trace", metavar="FILE.rrd",
                      help="also save a rerun trace of one lift episode (see --trace-pair)")
     run.add_argument("--trace-pair", type=int, default=0, help="which sampled pair to trace")
+    run.add_argument("--overwrite", action="store_true", help="replace an existing --trace file")
     run.add_argument("--json", action="store_true",
                      help="print JSON; several runs: {\"metrics\", \"differing\": {setting: "
                           "[value per run]}, \"runs\": [{\"file\", \"label\", \"settings\", "
@@ -80,6 +82,8 @@ def _eval_run(args: argparse.Namespace) -> int:
     if len(args.runs) > 1:
         return _eval_compare(args)
     path = args.runs[0]
+    require_suffix("--trace", args.trace, ".rrd")
+    check_outputs({"--trace": args.trace}, {"the run": path}, overwrite=args.overwrite)
     run = load_run_grasps(path)
     metrics = _metric_names(args.metrics)
     if metrics is None:

@@ -52,6 +52,8 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
     p.add_argument("--rank", default=d["rank"].replace("_", "-"),
                    choices=[r.replace("_", "-") for r in RANKINGS],
                    help="rank arm sets by summed energy or by force closure of their contacts")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace existing outputs (the run log, its .h5, --rerun); else refused")
     p.add_argument("--marker-every", type=int, default=d["marker_every"],
                    help="log gripper markers every N steps (exact state is logged every step)")
     start_argument(p)
@@ -67,7 +69,9 @@ def _job(args: argparse.Namespace, out: Path, regions: RegionRequest, *, rerun: 
                      reject_collisions=reject_collisions, rank=args.rank.replace("-", "_"),
                      schedule=schedule_from(args), start=args.start,
                      marker_every=args.marker_every,
-                     rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress)
+                     rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress,
+                     input_path=Path(args.input) if getattr(args, "input", None) else None,
+                     overwrite=args.overwrite)
 
 
 def _sample(args: argparse.Namespace) -> int:

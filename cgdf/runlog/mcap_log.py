@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cgdf.outputs import StagedFile
 from cgdf.runlog import packed, paths
 from cgdf.runlog.marker import kept_colours
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord, kept_mask
@@ -108,16 +109,23 @@ class McapRunLog:
 
     ``marker_every`` decimates the gripper markers (the heaviest Foxglove content); the exact
     state on ``/cgdf/step`` and the statistics are written at every step regardless.
+
+    The log is written to ``path.partial`` (locked: a second writer of the same path is
+    refused) and renamed to ``path`` when a finished run is closed; a run that stops early
+    leaves its steps in ``path.partial`` (:attr:`written`).
     """
 
-    def __init__(self, path: str | os.PathLike, *, marker_every: int = 1) -> None:
+    def __init__(self, path: str | os.PathLike, *, marker_every: int = 1,
+                 overwrite: bool = False) -> None:
         from mcap.writer import CompressionType, Writer
 
         if marker_every < 1:
             raise ValueError(f"marker_every must be >= 1, got {marker_every}")
         self.path = Path(path)
         self.marker_every = marker_every
-        self._file = open(self.path, "wb")
+        self._staged = StagedFile(self.path, overwrite=overwrite)
+        self._file = self._staged.file
+        self._finished = False
         self._writer = Writer(self._file, chunk_size=256 * 1024, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="cgdf")
         self._channels: dict[str, int] = {}
@@ -193,13 +201,23 @@ class McapRunLog:
         self._packed("/cgdf/final", t, arrays, {"summary": end.summary.to_dict()})
         for i in range(end.object_from_grasp.shape[0]):
             self._poses(f"/{paths.region_grasps(i)}", t, end.object_from_grasp[i])
+        self._finished = True
 
     def close(self) -> None:
+        """Ends the file; renames it to :attr:`path` if the run finished."""
         if self._closed:
             return
         self._closed = True
         self._writer.finish()
-        self._file.close()
+        if self._finished:
+            self._staged.commit()
+        else:
+            self._staged.abandon()
+
+    @property
+    def written(self) -> Path:
+        """Where the log is: :attr:`path` once a finished run is closed, else its partial."""
+        return self.path if self._staged.done else self._staged.partial
 
     # --- messages ---------------------------------------------------------------------
 

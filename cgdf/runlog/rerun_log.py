@@ -9,6 +9,7 @@ import os
 
 import numpy as np
 
+from cgdf.outputs import StagedFile
 from cgdf.runlog import paths
 from cgdf.runlog.marker import KEPT_COLOUR, gripper_strips, kept_colours, marker_polyline
 from cgdf.runlog.records import RunEnd, RunInfo, StepRecord
@@ -38,39 +39,38 @@ def log_object(stream, prefix: str, cloud: np.ndarray, regions: list[np.ndarray]
 
 
 class RerunRunLog:
-    """A :class:`~cgdf.runlog.sink.StepSink` for rerun: ``path`` saves an ``.rrd``; ``spawn``
-    opens the native viewer. ``prefix`` puts the run under an entity path (for comparisons)."""
+    """A :class:`~cgdf.runlog.sink.StepSink` for rerun: ``path`` saves an ``.rrd`` (written as
+    ``path.partial``, locked, renamed when a finished run is closed); ``spawn`` opens the native
+    viewer."""
 
     def __init__(self, path: str | os.PathLike | None = None, *, spawn: bool = False,
-                 prefix: str = "", marker_every: int = 1, application_id: str = "cgdf",
-                 stream=None) -> None:
+                 marker_every: int = 1, overwrite: bool = False) -> None:
         import rerun as rr
 
+        if path is None and not spawn:
+            raise ValueError("rerun log: give a file path or spawn=True")
         self.rr = rr
-        self._owns_stream = stream is None
-        if stream is None:
-            if path is None and not spawn:
-                raise ValueError("rerun log: give a file path or spawn=True")
-            stream = rr.RecordingStream(application_id)
-            if path is not None:
-                stream.save(str(path))
-            if spawn:
-                stream.spawn()
-        self.stream = stream
-        self.prefix = prefix.rstrip("/")
+        self.stream = rr.RecordingStream("cgdf")
+        self._staged = None if path is None else StagedFile(path, overwrite=overwrite)
+        if self._staged is not None:
+            self.stream.save(str(self._staged.partial))
+        if spawn:
+            self.stream.spawn()
+        self._finished = False
         self.marker_every = marker_every
         self._polyline: np.ndarray | None = None
         self._threshold: float | None = None
 
-    def _path(self, p: str) -> str:
-        return f"{self.prefix}/{p}"
+    @staticmethod
+    def _path(p: str) -> str:
+        return f"/{p}"
 
     def start(self, info: RunInfo) -> None:
         rr, s = self.rr, self.stream
         if info.gripper_segments is not None:
             self._polyline = marker_polyline(info.gripper_segments)
         self._threshold = info.metadata.get("threshold")
-        log_object(s, self.prefix, info.cloud, info.regions, info.mesh_vertices, info.mesh_faces)
+        log_object(s, "", info.cloud, info.regions, info.mesh_vertices, info.mesh_faces)
         s.log(self._path("run"), rr.TextDocument(_metadata_text(info.metadata),
                                                  media_type="text/markdown"), static=True)
 
@@ -99,6 +99,7 @@ class RerunRunLog:
 
     def finish(self, end: RunEnd) -> None:
         rr, s = self.rr, self.stream
+        self._finished = True
         s.set_time(TIMELINE, sequence=end.summary.steps)
         if self._polyline is None:
             return
@@ -117,9 +118,10 @@ class RerunRunLog:
         return (kept_colours(e_full, e_part, self._threshold)[:, :3] * 255).round().astype(np.uint8)
 
     def close(self) -> None:
-        if self._owns_stream:  # a shared stream is closed by its owner
-            self.stream.flush()
-            self.stream.disconnect()
+        self.stream.flush()
+        self.stream.disconnect()
+        if self._staged is not None:
+            self._staged.commit() if self._finished else self._staged.abandon()
 
 
 def _metadata_text(metadata: dict) -> str:

@@ -6,6 +6,8 @@ a :class:`~cgdf.sampling.inputs.SampleInput`."""
 
 from __future__ import annotations
 
+import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,6 +16,7 @@ import numpy as np
 import cgdf
 from cgdf.checkpoints import DEFAULT_MODEL
 from cgdf.diffusion.schedule import LangevinSchedule
+from cgdf.outputs import check_outputs, require_suffix
 from cgdf.progress import ProgressBar
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord
 from cgdf.runlog.sink import FanOut
@@ -72,10 +75,16 @@ class SampleJob:
     """Also stream to a native rerun viewer."""
     seed: int = 0
     progress: bool = True
+    input_path: Path | None = None
+    """The input file (never to be written over); ``None`` for an object made in memory."""
+    overwrite: bool = False
+    """Replace existing outputs (else they are refused)."""
 
     def __post_init__(self) -> None:
-        if Path(self.out).suffix != ".mcap":
-            raise ValueError(f"out: expected a .mcap path, got {self.out}")
+        require_suffix("--out", self.out, ".mcap")
+        require_suffix("--rerun", self.rerun, ".rrd")
+        if self.threshold is not None and not math.isfinite(self.threshold):
+            raise ValueError(f"--threshold must be a finite energy, got {self.threshold}")
         if self.rank not in RANKINGS:
             raise ValueError(f"rank: expected one of {RANKINGS}, got {self.rank!r}")
         if self.marker_every < 1:
@@ -136,6 +145,9 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     from cgdf.sampling.run import run
     from cgdf.sampling.sampler import SamplerConfig
 
+    check_outputs({"--out": job.out, "the grasps file": job.samples_path, "--rerun": job.rerun},
+                  {"the sampled file": job.input_path, "--model": job.model,
+                   "--region-file": job.regions.file}, overwrite=job.overwrite)
     model, meta = load_model(job.model)
     threshold = job.threshold if job.threshold is not None else meta.get("energy_threshold")
     if threshold is None:
@@ -150,12 +162,10 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
                 "gripper": model.config.gripper, "arch": model.config.arch, "seed": job.seed,
                 "guidance": guidance, "regions": specs, "cgdf_version": cgdf.__version__,
                 "reject_collisions": job.reject_collisions, "has_mesh": inp.has_mesh}
-    out = Path(job.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    log = McapRunLog(job.out, marker_every=job.marker_every, overwrite=job.overwrite)
     rerun = job.rerun is not None or job.spawn
-    sink = FanOut(McapRunLog(out, marker_every=job.marker_every),
-                  RerunRunLog(job.rerun, spawn=job.spawn, marker_every=job.marker_every)
-                  if rerun else None,
+    sink = FanOut(log, RerunRunLog(job.rerun, spawn=job.spawn, marker_every=job.marker_every,
+                                   overwrite=job.overwrite) if rerun else None,
                   _ProgressSink(len(job.schedule.phases()), job.progress))
     try:
         result = run(model, inp.cloud, regions, config, threshold=threshold, sink=sink,
@@ -164,6 +174,8 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
                      mesh_arrays=(inp.vertices, inp.faces) if inp.has_mesh else None)
     finally:
         sink.close()
+        if log.written != Path(job.out):  # stopped early: say where its steps are
+            print(f"the run stopped; its log so far: {log.written}", file=sys.stderr)
     write_samples(job.samples_path, result, object_file=inp.name, regions=regions,
                   cloud=inp.cloud, metadata=metadata,
                   mesh=(inp.vertices, inp.faces) if inp.has_mesh else None)

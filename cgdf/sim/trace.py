@@ -8,6 +8,7 @@ import os
 import numpy as np
 
 from cgdf import kin
+from cgdf.outputs import StagedFile
 from cgdf.sim.lift import LiftEpisode, align_to_gripper, check_pairs
 from cgdf.sim.scene import FINGERS, LiftConfig
 
@@ -32,8 +33,9 @@ def trace_episode(parts: list[np.ndarray], pair: np.ndarray, path: str | os.Path
     pair = align_to_gripper(check_pairs(np.asarray(pair)[None]), source_gripper,
                             settings.gripper)[0]
     episode = LiftEpisode(parts, settings)
+    staged = StagedFile(path, overwrite=True)  # the command checked the path; renamed at the end
     stream = rr.RecordingStream("cgdf-lift")
-    stream.save(str(path))
+    stream.save(str(staged.partial))
     for j, p in enumerate(parts):
         v, f = _hull(p)
         stream.log(f"object/part{j}", rr.Mesh3D(vertex_positions=v, triangle_indices=f,
@@ -69,8 +71,12 @@ def trace_episode(parts: list[np.ndarray], pair: np.ndarray, path: str | os.Path
                 local = rot.T @ (d.xpos[b] - d.xpos[g])  # the finger's slide, in the hand frame
                 stream.log(f"gripper{i}/hand/{name}", rr.Transform3D(translation=local))
 
-    result = episode.run(pair, on_step=on_step)
-    stream.flush()
+    try:
+        result = episode.run(pair, on_step=on_step)
+    finally:
+        stream.flush()
+        stream.disconnect()
+    staged.commit()
     return result
 
 

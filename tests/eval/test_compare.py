@@ -27,18 +27,19 @@ def _table(text: str, runs: int) -> list[list[str]]:
 def test_runs_differing_in_guidance_get_one_row_each(runs, naive_run, capsys):
     files = [runs["a"], naive_run]
     report = _json([*files, "--metrics", ",".join(FAST)], capsys)
-    assert report["differing"] == {"guidance": ["part", "naive"]}
-    assert [r["label"] for r in report["runs"]] == ["guidance=part", "guidance=naive"]
+    assert report["differing"] == {"guidance": ["part", "naive"], "n_grasps": [8, 6]}
+    labels = ["guidance=part, n_grasps=8", "guidance=naive, n_grasps=6"]
+    assert [r["label"] for r in report["runs"]] == labels
     assert [r["file"] for r in report["runs"]] == [str(f) for f in files]
     alone = [evaluate(load_run_grasps(f), FAST) for f in files]
     assert [r["metrics"] for r in report["runs"]] == alone
-    assert alone[0] != alone[1]  # so rows cannot match by repeating one run
+    assert alone[0]["grasps"] == 16 and alone[1]["grasps"] == 12  # rows cannot be swapped
 
     assert main(["eval", *map(str, files), "--metrics", ",".join(FAST)]) == 0
     header, *rows = _table(capsys.readouterr().out, 2)
     assert header == ["run", "grasps", "TG", "TG kept", "FC DA²", "FC cone", "colliding",
                       "sets cone", "SE"]
-    assert [r[0] for r in rows] == ["guidance=part", "guidance=naive"]
+    assert [r[0] for r in rows] == labels
     for row, metrics in zip(rows, alone):
         assert row[1:] == [str(metrics["grasps"])] + [
             f"{metrics[k]:.1%}" for k in ("tg", "tg_kept", "fc_da2", "fc_cone", "fc_collision",

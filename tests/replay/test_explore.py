@@ -111,7 +111,10 @@ def test_recording_holds_every_step_series_and_final_sets(runs, tmp_path, capsys
     labels = _column(out, f"/{a.key}/grasps/region_1/markers", "LineStrips3D:labels")
     first = labels[0]
     assert len(first) == 8 and first[3].startswith(f"{a.label} · region_1 grasp 3 · e′ ")
-    verify = subprocess.run(["rerun", "rrd", "verify", str(out)], capture_output=True, text=True)
+    from explorer.serve import rerun_binary
+
+    verify = subprocess.run([rerun_binary(), "rrd", "verify", str(out)], capture_output=True,
+                            text=True)
     assert verify.returncode == 0, verify.stderr
 
 
@@ -142,7 +145,7 @@ def test_marker_colours_have_one_meaning_across_steps_and_runs(runs, tmp_path):
     assert set(np.unique(status)) <= set(STATUS)
 
 
-def test_tracked_grasps_have_a_path_and_a_point_per_step(runs, tmp_path):
+def test_tracked_grasps_have_a_path_and_a_point_per_step(runs, tmp_path, capsys):
     out = tmp_path / "track.rrd"
     assert main([str(runs["a"]), str(runs["b"]), "--save", str(out), "--track", "2", "1:5"]) == 0
     a, b = load_runs([runs["a"], runs["b"]])
@@ -157,8 +160,10 @@ def test_tracked_grasps_have_a_path_and_a_point_per_step(runs, tmp_path):
             centers = run_stats(run.log).centers[:, r, g]
             assert np.allclose(np.array(path[0]), centers, atol=1e-6)
         assert f"/{run.key}/track/region_0/grasp_5" not in rows  # 1:5 is region 1's only
-    assert main([str(runs["a"]), "--save", str(out), "--track", "99"]) == 2
-    assert main([str(runs["a"]), "--save", str(out), "--track", "x"]) == 2
+    assert main([str(runs["a"]), "--save", str(out), "--track", "99", "--overwrite"]) == 2
+    assert "has 2 region(s) of 8 grasps" in capsys.readouterr().err
+    assert main([str(runs["a"]), "--save", str(out), "--track", "x", "--overwrite"]) == 2
+    assert "expected GRASP or REGION:GRASP" in capsys.readouterr().err
 
 
 def _static(path, entity: str) -> list:
@@ -264,11 +269,19 @@ def test_truncated_and_foreign_files(runs, tmp_path, capsys):
 def test_a_failed_save_leaves_the_named_file_alone_and_json_stays_pure(runs, tmp_path, capsys):
     out = tmp_path / "mine.rrd"
     out.write_bytes(b"an earlier recording")
-    assert main([str(runs["a"]), "--save", str(out), "--track", "99"]) == 2
+    assert main([str(runs["a"]), "--save", str(out), "--track", "99", "--overwrite"]) == 2
     assert "--track 99" in capsys.readouterr().err
     assert out.read_bytes() == b"an earlier recording"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mine.rrd"]  # no .partial left
-    assert main([str(runs["a"]), "--save", str(out), "--json"]) == 0
+    assert main([str(runs["a"]), "--save", str(out), "--json"]) == 2
+    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert main([str(runs["a"]), "--save", str(runs["a"])]) == 2  # a run log is no recording
+    assert "expected a .rrd path" in capsys.readouterr().err
+    from cgdf.cli import main as cgdf
+
+    assert cgdf(["eval", str(runs["a"]), "--trace", str(runs["b"])]) == 2
+    assert "--trace: expected a .rrd path" in capsys.readouterr().err
+    assert main([str(runs["a"]), "--save", str(out), "--json", "--overwrite"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["runs"] and str(out) in captured.err
     assert out.stat().st_size > 1000 and not out.with_name("mine.rrd.partial").exists()

@@ -227,7 +227,7 @@ def _synthetic_run(path, threshold, e_full, e_part, mesh=True):
                             object_from_grasp=poses, e_full=e_full, e_part=e_part,
                             active_part=e_part > e_full, grad_norm=np.ones((r, g))))
     log.close()
-    return _messages(path)
+    return _messages(log.written)  # unfinished: the log stays at its .partial name
 
 
 def test_marker_colours_and_kept_share_on_chosen_energies(tmp_path):

@@ -180,7 +180,9 @@ def test_interrupted_run_leaves_its_finished_steps(model, chair, tmp_path):
         _run(model, chair, [], "none", n=8, sink=FanOut(log, StopAfter(7)))
     # Drop the file without finishing it: no index or footer, as when the process is killed.
     log._file.close()
-    back = read_run(path)
+    assert not path.exists()  # never a half-file under the real name
+    back = read_run(log.written)
+    assert log.written == path.with_name("cut.mcap.partial")
     assert len(back.steps) == 7 and [s.step for s in back.steps] == list(range(7))
     assert not back.complete and back.final is None
     assert any("no index" in p for p in back.problems)
@@ -318,11 +320,14 @@ def test_sample_command_writes_log_grasps_and_summary(fitted_chair, chair_only, 
         assert f["cgdf/samples/poses"].shape == (2, 12, 4, 4)
         assert f["grasps/transforms"].shape[1:] == (2, 4, 4)
     assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
-                 "--region-file", str(tmp_path / "none.json")]) == 2
+                 "--region-file", str(regions)]) == 2
+    assert "run.mcap exists; pass --overwrite" in capsys.readouterr().err
+    assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
+                 "--region-file", str(tmp_path / "none.json"), "--overwrite"]) == 2
     assert "no such region file" in capsys.readouterr().err
     regions.write_text(json.dumps({"regions": [{"kind": "part", "part": "wheel"}]}))
     assert main(["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
-                 "--region-file", str(regions)]) == 2
+                 "--region-file", str(regions), "--overwrite"]) == 2
     assert "no part 'wheel'" in capsys.readouterr().err
     shutil.rmtree(tmp_path / "runs")
 
