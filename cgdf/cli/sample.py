@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from cgdf.cli.options import (add_command, defaults, progress_argument, schedule_arguments,
@@ -17,6 +18,9 @@ def register(sub) -> None:
     sample.add_argument("input", metavar="MESH",
                         help="mesh (OBJ/STL/PLY/GLB), grasp file (.h5) or point cloud (.npy/.ply)")
     sample.add_argument("--out", required=True, help="run log (.mcap); grasps go beside it (.h5)")
+    sample.add_argument("--scale", type=float, default=1.0,
+                        help="multiply the input's coordinates by this first (0.001: a mesh in "
+                             "millimetres); the grasps are then for the scaled object (metres)")
     _sampling_arguments(sample)
     r = defaults(RegionRequest)
     where = sample.add_argument_group("target regions").add_mutually_exclusive_group()
@@ -71,7 +75,7 @@ def _job(args: argparse.Namespace, out: Path, regions: RegionRequest, *, rerun: 
                      marker_every=args.marker_every,
                      rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress,
                      input_path=Path(args.input) if getattr(args, "input", None) else None,
-                     overwrite=args.overwrite)
+                     overwrite=args.overwrite, scale=getattr(args, "scale", 1.0))
 
 
 def _sample(args: argparse.Namespace) -> int:
@@ -83,6 +87,11 @@ def _sample(args: argparse.Namespace) -> int:
     job = _job(args, Path(args.out), regions, rerun=args.rerun, spawn=args.spawn,
                reject_collisions=args.reject_collisions)
     inp = load_input(args.input, seed=args.seed)
+    if args.scale != 1.0:
+        inp = inp.scaled(args.scale)
+    hint = inp.unit_hint()
+    if hint:
+        print(f"cgdf sample: warning: {hint}", file=sys.stderr)
     summary = run_job(job, inp)
     print_summary(job, summary, inp.has_mesh)
     print(f"next: cgdf-explore {job.out} --serve   (or --summary, --save RUN.rrd)")

@@ -12,6 +12,14 @@ ARCHS = ("cgdf", "se3diff")
 ENERGY_SCALINGS = ("none", "sigma")
 
 
+SIZE_LIMITS = {"n_query_points": 256, "vn_hidden": 1024, "c_dim": 512, "n_blocks": 32,
+               "knn": 64, "plane_resolution": 256, "unet_depth": 8, "unet_width": 512,
+               "mlp_hidden": 4096, "mlp_layers": 32, "point_features": 64,
+               "energy_hidden": 4096, "time_features": 1024}
+"""Upper bounds on a model's sizes, far above the paper's (32³ planes at most 64 wide): a
+checkpoint or command asking for more is refused before memory is allocated."""
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     arch: str = "cgdf"
@@ -57,6 +65,11 @@ class ModelConfig:
         if self.energy_scaling not in ENERGY_SCALINGS:
             raise ValueError(f"energy_scaling: expected one of {ENERGY_SCALINGS}, "
                              f"got {self.energy_scaling!r}")
+        for name, limit in SIZE_LIMITS.items():
+            value = getattr(self, name)
+            if isinstance(value, int) and value > limit:
+                raise ValueError(f"ModelConfig.{name} must be <= {limit}, got {value} (a model "
+                                 f"this size would not fit in memory)")
         if not 0 <= self.n_closing_points <= 6:
             raise ValueError(f"ModelConfig.n_closing_points must be in 0..6, "
                              f"got {self.n_closing_points}")

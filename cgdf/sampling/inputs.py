@@ -4,8 +4,9 @@ logged stay in the file's own frame (the model centers internally)."""
 
 from __future__ import annotations
 
+import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,11 @@ from cgdf import kin
 from cgdf.objects.surface import sample_surface
 
 CLOUD_POINTS = 1000
+
+
+UNIT_RANGE = (0.05, 5.0)
+"""Object sizes (m, the bounding box's largest side) outside which ``cgdf sample`` asks about
+units."""
 
 
 @dataclass
@@ -32,6 +38,32 @@ class SampleInput:
 
     def mesh(self) -> kin.Mesh | None:
         return kin.Mesh(self.vertices, self.faces) if self.has_mesh else None
+
+    @property
+    def extent(self) -> float:
+        """The largest side of the object's bounding box (m)."""
+        points = self.vertices if self.has_mesh else self.cloud
+        return float(np.max(points.max(axis=0) - points.min(axis=0)))
+
+    def scaled(self, scale: float) -> "SampleInput":
+        """The object with every coordinate multiplied by ``scale`` (a mesh in millimetres
+        becomes one in metres with ``0.001``)."""
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"--scale must be a positive number, got {scale}")
+        return replace(self, cloud=self.cloud * scale,
+                       vertices=None if self.vertices is None else self.vertices * scale)
+
+    def unit_hint(self) -> str | None:
+        """A hint when the object's size is far from those the models know (0.05–5 m)."""
+        size = self.extent
+        if UNIT_RANGE[0] <= size <= UNIT_RANGE[1] or size <= 0:
+            return None
+        guess = 10.0 ** round(math.log10(0.5 / size))
+        units = {1e-3: "millimetres", 1e-2: "centimetres", 1e-1: "decimetres"}.get(guess)
+        question = f"is this mesh in {units}? " if units else ""
+        return (f"{self.name} is {size:.3g} m across, outside the {UNIT_RANGE[0]}–"
+                f"{UNIT_RANGE[1]} m of the objects the models know: {question}pass "
+                f"--scale {guess:g}")
 
 
 def from_object(obj, seed: int = 0, n_points: int = CLOUD_POINTS) -> SampleInput:

@@ -79,6 +79,9 @@ class SampleJob:
     """The input file (never to be written over); ``None`` for an object made in memory."""
     overwrite: bool = False
     """Replace existing outputs (else they are refused)."""
+    scale: float = 1.0
+    """What the input's coordinates were multiplied by (recorded; the grasps are for the scaled
+    object)."""
 
     def __post_init__(self) -> None:
         require_suffix("--out", self.out, ".mcap")
@@ -94,6 +97,37 @@ class SampleJob:
     def samples_path(self) -> Path:
         """The grasps h5 written beside the run log."""
         return Path(self.out).with_suffix(".h5")
+
+
+def sampling_memory(config, n_grasps: int, regions: int) -> int:
+    """Bytes the sampler needs for ``n_grasps`` per region over ``regions``: every grasp's query
+    points with their plane features, MLP and energy activations, kept for the gradient (×3.5,
+    measured: 217 kB per grasp for the small model, 500 and 4000 grasps on two regions)."""
+    floats = config.n_points * (3 * config.c_dim + config.mlp_hidden * config.mlp_layers
+                                + config.point_features + config.energy_hidden)
+    return int(3.5 * 4 * floats * n_grasps * regions)
+
+
+def check_memory(config, n_grasps: int, regions: int) -> None:
+    """Refuses a run that would not fit in the memory this machine has available."""
+    need = sampling_memory(config, n_grasps, regions)
+    have = available_memory()
+    if have is not None and need > 0.8 * have:
+        raise ValueError(f"--n-grasps {n_grasps} would take about {need / 2**30:.3g} GB while "
+                         f"sampling; this machine has {have / 2**30:.3g} GB available: use "
+                         f"fewer grasps")
+
+
+def available_memory() -> int | None:
+    """``MemAvailable`` of ``/proc/meminfo`` in bytes (``None`` where there is none)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
 
 
 def choose_regions(request: RegionRequest, inp: SampleInput, seed: int
@@ -153,6 +187,7 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     if threshold is None:
         raise ValueError(f"{job.model}: no calibrated energy threshold; pass --threshold")
     regions, names, specs = choose_regions(job.regions, inp, job.seed)
+    check_memory(model.config, job.n_grasps, max(1, len(regions)))
     guidance = "none" if not regions else job.guidance
     config = SamplerConfig(n_grasps=job.n_grasps, guidance=guidance, schedule=job.schedule,
                            seed=job.seed, start=job.start)
@@ -161,7 +196,8 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     metadata = {"input": inp.name, "model": str(job.model), "model_hash": model_hash(job.model),
                 "gripper": model.config.gripper, "arch": model.config.arch, "seed": job.seed,
                 "guidance": guidance, "regions": specs, "cgdf_version": cgdf.__version__,
-                "reject_collisions": job.reject_collisions, "has_mesh": inp.has_mesh}
+                "reject_collisions": job.reject_collisions, "has_mesh": inp.has_mesh,
+                "scale": job.scale}
     log = McapRunLog(job.out, marker_every=job.marker_every, overwrite=job.overwrite)
     rerun = job.rerun is not None or job.spawn
     sink = FanOut(log, RerunRunLog(job.rerun, spawn=job.spawn, marker_every=job.marker_every,
@@ -177,6 +213,6 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
         if log.written != Path(job.out):  # stopped early: say where its steps are
             print(f"the run stopped; its log so far: {log.written}", file=sys.stderr)
     write_samples(job.samples_path, result, object_file=inp.name, regions=regions,
-                  cloud=inp.cloud, metadata=metadata,
+                  cloud=inp.cloud, metadata=metadata, scale=job.scale,
                   mesh=(inp.vertices, inp.faces) if inp.has_mesh else None)
     return result.summary

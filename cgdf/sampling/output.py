@@ -15,8 +15,9 @@ from cgdf.sampling.run import RunOutput
 
 def write_samples(path: str | os.PathLike, out: RunOutput, *, object_file: str,
                   regions: list[np.ndarray], cloud: np.ndarray, metadata: dict,
-                  mesh: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
-    """Writes atomically (a temporary file renamed into place)."""
+                  mesh: tuple[np.ndarray, np.ndarray] | None = None, scale: float = 1.0) -> Path:
+    """Writes atomically (a temporary file renamed into place). ``scale``: what the object
+    file's coordinates were multiplied by for sampling (DA²'s ``object/scale``)."""
     import h5py
 
     path = Path(path)
@@ -28,7 +29,7 @@ def write_samples(path: str | os.PathLike, out: RunOutput, *, object_file: str,
         f["grasps/transforms"] = sets
         f["grasps/energy"] = np.array([s.energy for s in out.sets], dtype=np.float64)
         f["object/file"] = object_file
-        f["object/scale"] = 1.0
+        f["object/scale"] = float(scale)
         s = f.create_group("cgdf/samples")
         s["poses"], s["e_full"] = r.object_from_grasp, r.e_full
         s["e_part"], s["kept"] = r.e_part, r.kept

@@ -69,7 +69,10 @@ class RegionSpec:
                 if len(d[key]) != 3:
                     raise RegionError(f"region {key}: expected 3 numbers, got {len(d[key])}")
         if "indices" in d:
-            d["indices"] = tuple(int(i) for i in d["indices"])
+            bad = [i for i in d["indices"] if isinstance(i, bool) or not isinstance(i, int)]
+            if bad:
+                raise RegionError(f"region indices: expected integers, got {bad[:3]!r}")
+            d["indices"] = tuple(d["indices"])
         return cls(**d)
 
 

@@ -4,6 +4,7 @@ while the first writes it, and an interrupted run leaves only its .partial (and 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -81,6 +82,14 @@ def test_a_second_run_on_the_same_output_is_refused_while_the_first_writes(
     assert read_run(out).complete and not first.partial.exists()
 
 
+def _steps_written(partial) -> int:
+    """Steps readable so far from a log being written."""
+    try:
+        return len(read_run(partial).steps)
+    except (OSError, ValueError):
+        return 0
+
+
 def test_ctrl_c_leaves_the_partial_log_and_one_line(fitted_chair, grasp_file):
     out = grasp_file.parent / "run.mcap"
     partial = out.with_name("run.mcap.partial")
@@ -91,9 +100,8 @@ def test_ctrl_c_leaves_the_partial_log_and_one_line(fitted_chair, grasp_file):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"})
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and (not partial.exists()
-                                           or partial.stat().st_size < 20_000):
-        time.sleep(0.2)
+    while time.monotonic() < deadline and _steps_written(partial) < 2:
+        time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
@@ -102,3 +110,53 @@ def test_ctrl_c_leaves_the_partial_log_and_one_line(fitted_chair, grasp_file):
     assert not out.exists() and not out.with_suffix(".h5").exists()
     log = read_run(partial)
     assert 0 < len(log.steps) < 401 and not log.complete
+
+
+def test_sizes_thresholds_and_indices_are_checked_before_sampling(fitted_chair, grasp_file,
+                                                                 capsys):
+    out = grasp_file.parent / "run.mcap"
+    assert _sample(fitted_chair, grasp_file, out, "--n-grasps", "1000000000") == 2
+    err = capsys.readouterr().err
+    assert "--n-grasps 1000000000 would take about" in err and "GB available" in err
+    assert _sample(fitted_chair, grasp_file, out, "--threshold", "nan") == 2
+    assert "--threshold must be a finite energy" in capsys.readouterr().err
+    regions = grasp_file.parent / "regions.json"
+    for bad in ([1.5, 2], [True, 3]):
+        regions.write_text(json.dumps({"regions": [{"kind": "indices", "indices": bad}]}))
+        assert _sample(fitted_chair, grasp_file, out, "--region-file", regions) == 2
+        assert "region indices: expected integers" in capsys.readouterr().err
+    assert not out.exists() and not list(grasp_file.parent.glob("*.partial"))
+
+
+def test_a_checkpoint_asking_for_a_huge_model_is_refused(fitted_chair, tmp_path):
+    import torch
+
+    from cgdf.model.checkpoint import HASH_KEY, CheckpointError, content_hash, load_model
+
+    payload = torch.load(fitted_chair, weights_only=True)
+    payload["model_config"] = {**payload["model_config"], "plane_resolution": 100_000}
+    payload[HASH_KEY] = content_hash(payload)
+    torch.save(payload, tmp_path / "huge.pt")
+    with pytest.raises(CheckpointError, match="plane_resolution must be <= 256"):
+        load_model(tmp_path / "huge.pt")
+
+
+def test_a_mesh_in_millimetres_gets_a_hint_and_scale_fixes_it(fitted_chair, tmp_path, capsys):
+    import h5py
+    import trimesh
+
+    bar = trimesh.creation.box((0.5, 0.06, 0.06))
+    bar.apply_scale(1000.0)  # the same bar, in millimetres
+    mesh = tmp_path / "bar_mm.obj"
+    bar.export(mesh)
+    assert _sample(fitted_chair, mesh, tmp_path / "mm.mcap") == 0
+    err = capsys.readouterr().err
+    assert "bar_mm is 500 m across" in err and "is this mesh in millimetres? pass --scale 0.001" \
+        in err
+    assert _sample(fitted_chair, mesh, tmp_path / "m.mcap", "--scale", "0.001") == 0
+    assert "warning" not in capsys.readouterr().err
+    assert read_run(tmp_path / "m.mcap").metadata["scale"] == 0.001
+    with h5py.File(tmp_path / "m.h5") as f:
+        assert f["object/scale"][()] == 0.001
+        assert abs(f["cgdf/samples/poses"][0, :, :3, 3]).max() < 1.0  # metres, not millimetres
+    assert _sample(fitted_chair, mesh, tmp_path / "x.mcap", "--scale", "-1") == 2
