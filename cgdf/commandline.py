@@ -75,7 +75,8 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> 
     """Parses ``argv`` and runs the chosen command's ``func``; with no command, prints the help.
     A user's mistake (``ValueError``, ``FileNotFoundError``) is one line on stderr, status 2;
     Ctrl-C one line, status 130 (commands close what they were writing on the way out)."""
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_with_default_command(parser, sys.argv[1:] if argv is None
+                                                   else list(argv)))
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0
@@ -87,6 +88,18 @@ def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> 
     except KeyboardInterrupt:
         print(f"{args.prog}: interrupted", file=sys.stderr)
         return 130
+
+
+def _with_default_command(parser: argparse.ArgumentParser, argv: list[str]) -> list[str]:
+    """``argv`` with the default subcommand put first when it starts with one of that
+    subcommand's options (``cgdf-explore --summary`` is ``cgdf-explore replay --summary``, which
+    then names what is missing)."""
+    own = {s for a in parser._actions for s in a.option_strings}
+    for action in parser._actions:
+        if isinstance(action, SubcommandsWithDefault) and action.default_command:
+            if argv and argv[0].startswith("-") and argv[0] not in own:
+                return [action.default_command, *argv]
+    return argv
 
 
 def defaults(cls) -> dict:

@@ -264,6 +264,9 @@ def test_truncated_and_foreign_files(runs, tmp_path, capsys):
     assert "not an MCAP file" in capsys.readouterr().err
     assert main([str(runs["a"])]) == 2
     assert "nothing to do" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # no run logs at all: argparse names them
+        main(["--summary"])
+    assert stop.value.code == 2 and "required: RUN.mcap" in capsys.readouterr().err
 
 
 def test_a_failed_save_leaves_the_named_file_alone_and_json_stays_pure(runs, tmp_path, capsys):
