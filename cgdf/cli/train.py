@@ -60,6 +60,8 @@ def register(sub) -> None:
     model.add_argument("--energy-scaling", default=argparse.SUPPRESS, choices=("none", "sigma"),
                        help="raw energy (none, the default, SE3DiF) or divided by σ(k)")
     train.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    train.add_argument("--overwrite", action="store_true",
+                       help="start afresh in an OUT that holds a run (its files are replaced)")
     train.add_argument("--init", metavar="CKPT",
                        help="start from this checkpoint's weights and model config (a fresh "
                             "optimiser and schedule: fine-tuning); --resume continues from "
@@ -114,7 +116,8 @@ def _train(args: argparse.Namespace) -> int:
     if "energy_scaling" in args:
         model_config = replace(model_config, energy_scaling=args.energy_scaling)
     trainer = Trainer(args.data, args.out, model_config, config,
-                      device=args.device, resume=args.resume, init=args.init, rerun=args.rerun)
+                      device=args.device, resume=args.resume, init=args.init, rerun=args.rerun,
+                      overwrite=args.overwrite)
     result = trainer.run(progress=not args.no_progress)
     print(json.dumps(result))
     print(f"{args.out}/model.pt: step {result['step']}; next: "

@@ -130,13 +130,24 @@ class _Distributed:
                 torch.distributed.broadcast(t, 0)
 
 
+def _refuse_earlier_run(out: Path) -> None:
+    """A new run into a directory that holds one would replace its checkpoints and log."""
+    found = [n for n in ("model.pt", "last.pt", "train.mcap") if (out / n).exists()]
+    if found:
+        raise ValueError(f"{out} holds a training run ({', '.join(found)}): pass --resume to "
+                         f"continue it, --overwrite to replace it, or choose another --out")
+
+
 class Trainer:
     """Owns the model, optimiser, schedule, data and logs of one run directory."""
 
     def __init__(self, data: str | os.PathLike, out: str | os.PathLike, model_config: ModelConfig,
                  config: TrainConfig, *, device: str = "cpu", resume: bool = False,
-                 init: str | os.PathLike | None = None, rerun: str | None = None) -> None:
+                 init: str | os.PathLike | None = None, rerun: str | None = None,
+                 overwrite: bool = False) -> None:
         self.out = Path(out)
+        if not resume and not overwrite:
+            _refuse_earlier_run(self.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.device = rank_device(torch.device(device), int(os.environ.get("LOCAL_RANK", 0)))
         self.dist = _Distributed(self.device)

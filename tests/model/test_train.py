@@ -607,3 +607,18 @@ def test_a_checkpoint_whose_contents_changed_is_refused(tmp_path):
     del payload[HASH_KEY]  # written before hashes existed: read as it is
     torch.save(payload, tmp_path / "old.pt")
     load_model(tmp_path / "old.pt")
+
+
+def test_a_new_run_into_a_directory_with_one_is_refused(tiny_data, tmp_path, capsys):
+    from cgdf.cli import main
+
+    args = ["train", "--data", str(tiny_data), "--out", str(tmp_path / "run"), "--steps", "1",
+            "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress"]
+    assert main(args) == 0
+    first = (tmp_path / "run" / "model.pt").read_bytes()
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "holds a training run (model.pt, last.pt, train.mcap)" in capsys.readouterr().err
+    assert (tmp_path / "run" / "model.pt").read_bytes() == first
+    assert main([*args, "--overwrite", "--seed", "3"]) == 0
+    assert (tmp_path / "run" / "model.pt").read_bytes() != first
