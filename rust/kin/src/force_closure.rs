@@ -19,6 +19,7 @@ use rayon::prelude::*;
 
 use crate::hull::convex_hull_6d;
 use crate::lie::hat;
+use crate::limits::{MAX_CONE_EDGES, MAX_CONTACT_WRENCHES, MAX_FRICTION, MIN_TORQUE_RADIUS};
 
 /// The rank threshold ε of the DA² estimator (m²).
 pub const DA2_RANK_EPSILON: f64 = 0.01;
@@ -198,7 +199,9 @@ pub fn primitive_wrenches(
 /// (the object frame's centre), which makes ε independent of object scale.
 ///
 /// # Errors
-/// Bad contacts, `mu < 0`, fewer than 3 cone edges or a non-positive torque radius.
+/// Bad contacts, `mu` outside `[0, MAX_FRICTION]`, cone edges outside `[3, MAX_CONE_EDGES]`,
+/// more than [`MAX_CONTACT_WRENCHES`] contacts × cone edges, or a torque radius below
+/// [`MIN_TORQUE_RADIUS`] (see [`crate::limits`]).
 ///
 /// # Examples
 /// ```
@@ -221,14 +224,20 @@ pub fn friction_cone_closure(
     torque_radius: Option<f64>,
 ) -> Result<FrictionClosure, ForceClosureError> {
     validate(points, inward_normals)?;
-    if !(mu >= 0.0 && mu.is_finite()) {
+    if !(0.0..=MAX_FRICTION).contains(&mu) {
         return Err(ForceClosureError::Parameter(format!(
-            "mu must be >= 0, got {mu}"
+            "mu must be >= 0 and <= {MAX_FRICTION}, got {mu:?}"
         )));
     }
-    if cone_edges < 3 {
+    if !(3..=MAX_CONE_EDGES).contains(&cone_edges) {
         return Err(ForceClosureError::Parameter(format!(
-            "cone_edges must be >= 3, got {cone_edges}"
+            "cone_edges must be >= 3 and <= {MAX_CONE_EDGES}, got {cone_edges}"
+        )));
+    }
+    if points.len().saturating_mul(cone_edges) > MAX_CONTACT_WRENCHES {
+        return Err(ForceClosureError::Parameter(format!(
+            "{} contacts × {cone_edges} cone edges exceed {MAX_CONTACT_WRENCHES} wrenches",
+            points.len()
         )));
     }
     let rho = torque_radius.unwrap_or_else(|| {
@@ -236,11 +245,11 @@ pub fn friction_cone_closure(
             .iter()
             .map(|p| p.norm())
             .fold(0.0, f64::max)
-            .max(1e-6)
+            .max(MIN_TORQUE_RADIUS)
     });
-    if !(rho > 0.0 && rho.is_finite()) {
+    if !(rho >= MIN_TORQUE_RADIUS && rho.is_finite()) {
         return Err(ForceClosureError::Parameter(format!(
-            "torque_radius must be > 0, got {rho}"
+            "torque_radius must be >= {MIN_TORQUE_RADIUS:e}, got {rho:?}"
         )));
     }
     let wrenches = primitive_wrenches(points, inward_normals, mu, cone_edges, rho);

@@ -9,4 +9,5 @@ pub mod force_closure;
 pub mod gripper;
 pub mod hull;
 pub mod lie;
+pub mod limits;
 pub mod mesh;

@@ -118,11 +118,16 @@ pub fn orthonormalize(r: &Matrix3<f64>) -> Result<Matrix3<f64>, LieError> {
         return Err(LieError::NonFinite);
     }
     let det = r.determinant();
+    // Entries so large that the determinant overflows are no rotation either.
+    if !det.is_finite() {
+        return Err(LieError::NotOrthonormal(f64::INFINITY));
+    }
     if det <= 0.0 {
         return Err(LieError::Reflection(det));
     }
     let err = (r.transpose() * r - Matrix3::identity()).norm();
-    if err > ORTHONORMAL_TOLERANCE || (det - 1.0).abs() > ORTHONORMAL_TOLERANCE {
+    // Written so that a NaN (from entries whose products overflow) is rejected too.
+    if !(err <= ORTHONORMAL_TOLERANCE && (det - 1.0).abs() <= ORTHONORMAL_TOLERANCE) {
         return Err(LieError::NotOrthonormal(err.max((det - 1.0).abs())));
     }
     if err < 1e-15 {

@@ -4,6 +4,7 @@ use nalgebra::Point3;
 use rayon::prelude::*;
 
 use super::{Mesh, MeshError, SignMethod};
+use crate::limits::{MAX_AUDIT_PROBES, MAX_COORDINATE};
 
 /// Exact winding numbers farther than this from every integer mark a probe as *ambiguous*: the
 /// surface does not close around it (holes, open sheets), so inside is a matter of the ½ cut.
@@ -45,7 +46,8 @@ impl Mesh {
     /// - `band`: distance to the surface (m, ≥ 0) within which probes are not judged.
     ///
     /// # Errors
-    /// [`MeshError::Parameter`] when `n_points` is 0 or `band` is negative or not finite.
+    /// [`MeshError::Parameter`] when `n_points` is 0 or above [`MAX_AUDIT_PROBES`], or `band` is
+    /// negative, not finite or above [`MAX_COORDINATE`].
     ///
     /// # Examples
     /// ```
@@ -61,17 +63,17 @@ impl Mesh {
         seed: u64,
         band: f64,
     ) -> Result<SignAudit, MeshError> {
-        if n_points == 0 {
+        if n_points == 0 || n_points > MAX_AUDIT_PROBES {
             return Err(MeshError::Parameter {
                 name: "n_points",
-                expected: "at least 1",
-                value: 0.0,
+                expected: "at least 1 and at most MAX_AUDIT_PROBES = 100000",
+                value: n_points as f64,
             });
         }
-        if !(band.is_finite() && band >= 0.0) {
+        if !(0.0..=MAX_COORDINATE).contains(&band) {
             return Err(MeshError::Parameter {
                 name: "band",
-                expected: "finite and >= 0",
+                expected: "finite and >= 0 and at most MAX_COORDINATE = 1e6",
                 value: band,
             });
         }

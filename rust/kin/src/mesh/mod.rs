@@ -80,7 +80,7 @@ pub enum MeshError {
     #[error("mesh is too large ({0} elements; at most 2^32 - 1)")]
     TooLarge(usize),
     /// A query parameter is out of range.
-    #[error("{name} must be {expected}, got {value}")]
+    #[error("{name} must be {expected}, got {value:?}")]
     Parameter {
         /// The parameter.
         name: &'static str,
@@ -211,6 +211,11 @@ impl std::fmt::Debug for Mesh {
 /// diagonal.
 const DEGENERATE_RELATIVE_AREA: f64 = 1e-14;
 
+/// Twice the area (m²) below which a face counts as degenerate whatever the mesh's size: the
+/// square root of the smallest normal float, so that squared lengths of face normals do not
+/// underflow and normalising them cannot give NaN.
+const MIN_DOUBLE_AREA: f64 = 1.5e-154;
+
 impl Mesh {
     /// Validates vertices and faces and builds the acceleration structures.
     ///
@@ -273,7 +278,8 @@ impl Mesh {
                 continue;
             }
             let n = triangle_cross(&points, tri);
-            if n.norm() <= DEGENERATE_RELATIVE_AREA * diag2 {
+            let area = n.norm();
+            if area.is_nan() || area <= (DEGENERATE_RELATIVE_AREA * diag2).max(MIN_DOUBLE_AREA) {
                 continue;
             }
             kept.push(tri);
