@@ -3,9 +3,11 @@
 
 use std::borrow::Cow;
 
+use cgdf_kin::limits::{in_range, MAX_BATCH_ROWS, MAX_COORDINATE};
 use nalgebra::{Matrix4, Point3, Vector3};
 use numpy::ndarray::{ArrayD, IxDyn};
 use numpy::{IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::PyOverflowError;
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
@@ -26,25 +28,48 @@ pub fn rows<'a, T: Copy + numpy::Element>(
     })
 }
 
-/// [`rows`] for float arrays, also rejecting NaN and infinity.
+/// What the values of an array measure, for the message that refuses them.
+#[derive(Clone, Copy)]
+pub enum Values {
+    /// Coordinates in metres (points, poses, contacts).
+    Metres,
+    /// Anything else (tangent vectors, whose rotation part is in radians).
+    Plain,
+}
+
+/// [`rows`] for float arrays, also rejecting NaN, infinity and values beyond
+/// ±[`MAX_COORDINATE`].
 pub fn finite_rows<'a>(
     arg: &str,
     array: &'a PyReadonlyArrayDyn<'_, f64>,
     inner: &[usize],
+    values: Values,
 ) -> PyResult<Cow<'a, [f64]>> {
     let data = rows(arg, array, inner)?;
-    let per = inner.iter().product::<usize>().max(1);
-    if let Some(i) = data
+    check_values(arg, &data, inner.iter().product::<usize>().max(1), values)?;
+    Ok(data)
+}
+
+/// Rejects the first value of `data` (rows of `per` values) that is non-finite or beyond
+/// ±[`MAX_COORDINATE`].
+pub fn check_values(arg: &str, data: &[f64], per: usize, values: Values) -> PyResult<()> {
+    let Some(i) = data
         .par_iter()
         .with_min_len(4096)
-        .position_first(|x| !x.is_finite())
-    {
-        return Err(value_error(
-            arg,
-            format!("non-finite value in row {}", i / per),
-        ));
-    }
-    Ok(data)
+        .position_first(|&x| !in_range(x))
+    else {
+        return Ok(());
+    };
+    let row = i / per.max(1);
+    Err(if data[i].is_finite() {
+        let what = match values {
+            Values::Metres => format!("coordinates beyond ±{MAX_COORDINATE:e} m"),
+            Values::Plain => format!("values beyond ±{MAX_COORDINATE:e}"),
+        };
+        value_error(arg, format!("{what} (row {row}; limit MAX_COORDINATE)"))
+    } else {
+        value_error(arg, format!("non-finite value in row {row}"))
+    })
 }
 
 fn check_shape(arg: &str, shape: &[usize], inner: &[usize]) -> PyResult<()> {
@@ -57,7 +82,48 @@ fn check_shape(arg: &str, shape: &[usize], inner: &[usize]) -> PyResult<()> {
             format!("expected shape ({}), got {:?}", expected.join(", "), shape),
         ));
     }
+    if shape[0] > MAX_BATCH_ROWS {
+        return Err(value_error(
+            arg,
+            format!(
+                "{} rows exceed MAX_BATCH_ROWS = {MAX_BATCH_ROWS}; split the batch",
+                shape[0]
+            ),
+        ));
+    }
     Ok(())
+}
+
+/// A Python integer in `lo..=hi`: a `ValueError` naming `arg` when it is outside (however large),
+/// a `TypeError` when it is not an integer.
+pub fn count(arg: &str, value: &Bound<'_, PyAny>, lo: u64, hi: u64) -> PyResult<usize> {
+    let out_of_range = || value_error(arg, format!("must be >= {lo} and <= {hi}, got {value}"));
+    let n: i128 = match value.extract() {
+        Ok(n) => n,
+        // An int too large for i128 (pyo3 raises OverflowError): out of range all the same.
+        Err(e) if e.is_instance_of::<PyOverflowError>(value.py()) => return Err(out_of_range()),
+        Err(e) => return Err(e),
+    };
+    if n < i128::from(lo) || n > i128::from(hi) {
+        return Err(out_of_range());
+    }
+    usize::try_from(n).map_err(|_| out_of_range())
+}
+
+/// `Err` naming `arg` and the row of the first non-finite value of `out` (rows of `per`
+/// values): a guard, since within the limits the core's results from finite input are finite.
+pub fn finite_output(arg: &str, out: &[f64], per: usize) -> PyResult<()> {
+    match out
+        .par_iter()
+        .with_min_len(4096)
+        .position_first(|x| !x.is_finite())
+    {
+        None => Ok(()),
+        Some(i) => Err(value_error(
+            arg,
+            format!("row {}: the result is not finite", i / per.max(1)),
+        )),
+    }
 }
 
 /// Applies `f` to every `in_len`-float row in parallel, each writing `out_len` floats; on failure
@@ -89,7 +155,7 @@ pub fn map_rows<E: Send>(
 
 /// `(N, 3)` rows as points.
 pub fn points(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Point3<f64>>> {
-    let data = finite_rows(arg, array, &[3])?;
+    let data = finite_rows(arg, array, &[3], Values::Metres)?;
     Ok(data
         .chunks_exact(3)
         .map(|c| Point3::new(c[0], c[1], c[2]))
@@ -103,7 +169,7 @@ pub fn vectors3(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<
 
 /// `(N, 4, 4)` matrices.
 pub fn matrices4(arg: &str, array: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<Matrix4<f64>>> {
-    let data = finite_rows(arg, array, &[4, 4])?;
+    let data = finite_rows(arg, array, &[4, 4], Values::Metres)?;
     Ok(data.chunks_exact(16).map(Matrix4::from_row_slice).collect())
 }
 

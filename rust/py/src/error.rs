@@ -25,7 +25,7 @@ pub fn mesh(e: &MeshError) -> PyErr {
             name,
             expected,
             value,
-        } => return value_error(name, format!("must be {expected}, got {value}")),
+        } => return value_error(name, format!("must be {expected}, got {value:?}")),
     };
     value_error(arg, e)
 }

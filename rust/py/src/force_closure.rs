@@ -5,7 +5,11 @@ use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{finite_rows, to_numpy};
+use cgdf_kin::limits::{
+    MAX_CONE_EDGES, MAX_CONTACT_WRENCHES, MAX_COORDINATE, MAX_FRICTION, MIN_TORQUE_RADIUS,
+};
+
+use crate::convert::{count, finite_output, finite_rows, to_numpy, Values};
 use crate::error::{self, value_error};
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
@@ -28,8 +32,8 @@ fn contact_rows(
             ),
         ));
     }
-    let p = finite_rows("points", points, &[k, 3])?;
-    let q = finite_rows("normals", normals, &[k, 3])?;
+    let p = finite_rows("points", points, &[k, 3], Values::Metres)?;
+    let q = finite_rows("normals", normals, &[k, 3], Values::Plain)?;
     let (n, m) = (points.shape()[0], normals.shape()[0]);
     if n != m {
         return Err(value_error(
@@ -59,6 +63,19 @@ pub fn da2_qualities<'py>(
     let (p, q, k) = contact_rows(&points, &normals)?;
     let q: Vec<Da2Quality> = all_ok(py.detach(|| force_closure::da2_qualities_batch(&p, &q, k)))?;
     let n = q.len();
+    let scores: Vec<f64> = q
+        .iter()
+        .flat_map(|x| {
+            [
+                x.l_a,
+                x.l_b,
+                x.force_closure,
+                x.dexterity,
+                x.torque_optimization,
+            ]
+        })
+        .collect();
+    finite_output("points", &scores, 5)?;
     let dict = PyDict::new(py);
     let column = |f: fn(&Da2Quality) -> f64| q.iter().map(f).collect::<Vec<f64>>();
     dict.set_item("l_a", to_numpy(py, &[n], column(|x| x.l_a))?)?;
@@ -88,37 +105,47 @@ pub fn friction_cone_closure<'py>(
     points: PyReadonlyArrayDyn<'py, f64>,
     normals: PyReadonlyArrayDyn<'py, f64>,
     mu: f64,
-    cone_edges: usize,
+    cone_edges: &Bound<'py, PyAny>,
     torque_radius: Option<f64>,
 ) -> PyResult<ClosureColumns<'py>> {
-    if !(mu >= 0.0 && mu.is_finite()) {
+    if !(0.0..=MAX_FRICTION).contains(&mu) {
         return Err(value_error(
             "mu",
-            format!("must be a finite value >= 0, got {mu}"),
+            format!("must be a finite value >= 0 and <= MAX_FRICTION = {MAX_FRICTION}, got {mu:?}"),
         ));
     }
-    if cone_edges < 3 {
-        return Err(value_error(
-            "cone_edges",
-            format!("must be >= 3, got {cone_edges}"),
-        ));
-    }
+    let cone_edges = count("cone_edges", cone_edges, 3, MAX_CONE_EDGES as u64)?;
     if let Some(r) = torque_radius {
-        if !(r > 0.0 && r.is_finite()) {
+        if !(MIN_TORQUE_RADIUS..=MAX_COORDINATE).contains(&r) {
             return Err(value_error(
                 "torque_radius",
-                format!("must be > 0, got {r}"),
+                format!(
+                    "must be in [{MIN_TORQUE_RADIUS:e}, {MAX_COORDINATE:e}] m \
+                     (MIN_TORQUE_RADIUS, MAX_COORDINATE), got {r:?}"
+                ),
             ));
         }
+    }
+    let k = points.shape().get(1).copied().unwrap_or(0);
+    if k.saturating_mul(cone_edges) > MAX_CONTACT_WRENCHES {
+        return Err(value_error(
+            "cone_edges",
+            format!(
+                "{k} contacts × {cone_edges} cone edges exceed MAX_CONTACT_WRENCHES = \
+                 {MAX_CONTACT_WRENCHES} per contact set"
+            ),
+        ));
     }
     let (p, q, k) = contact_rows(&points, &normals)?;
     let q: Vec<FrictionClosure> = all_ok(py.detach(|| {
         force_closure::friction_cone_closure_batch(&p, &q, k, mu, cone_edges, torque_radius)
     }))?;
     let n = q.len();
+    let epsilon: Vec<f64> = q.iter().map(|x| x.epsilon).collect();
+    finite_output("points", &epsilon, 1)?;
     Ok((
         to_numpy(py, &[n], q.iter().map(|x| x.force_closure).collect())?,
-        to_numpy(py, &[n], q.iter().map(|x| x.epsilon).collect())?,
+        to_numpy(py, &[n], epsilon)?,
         to_numpy(py, &[n], q.iter().map(|x| x.rank as i64).collect())?,
     ))
 }

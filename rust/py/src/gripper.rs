@@ -1,10 +1,11 @@
 //! The `Gripper` class: named models, collision, jaw contacts and drawing geometry.
 
 use cgdf_kin::gripper::{Gripper, JawContacts};
+use cgdf_kin::limits::{MAX_COORDINATE, MAX_QUERY_POINTS};
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 
-use crate::convert::{matrices4, to_numpy};
+use crate::convert::{count, finite_output, matrices4, to_numpy};
 use crate::error::{self, value_error};
 use crate::mesh::PyMesh;
 
@@ -51,10 +52,13 @@ impl PyGripper {
     }
 
     fn swept_back(&self, distance: f64) -> PyResult<Self> {
-        if !(distance.is_finite() && distance >= 0.0) {
+        if !(0.0..=MAX_COORDINATE).contains(&distance) {
             return Err(value_error(
                 "distance",
-                format!("must be finite and >= 0, got {distance}"),
+                format!(
+                    "must be finite and >= 0 and <= MAX_COORDINATE = {MAX_COORDINATE:e} m, \
+                     got {distance:?}"
+                ),
             ));
         }
         Ok(Self {
@@ -71,10 +75,12 @@ impl PyGripper {
         )
     }
 
-    fn query_points<'py>(&self, py: Python<'py>, n: usize) -> PyResult<Array<'py, f64>> {
-        if n == 0 {
-            return Err(value_error("n", "must be positive"));
-        }
+    fn query_points<'py>(
+        &self,
+        py: Python<'py>,
+        n: &Bound<'py, PyAny>,
+    ) -> PyResult<Array<'py, f64>> {
+        let n = count("n", n, 1, MAX_QUERY_POINTS as u64)?;
         let q = self.inner.query_points(n);
         to_numpy(py, &[n, 3], q.into_iter().flatten().collect())
     }
@@ -128,14 +134,16 @@ impl PyGripper {
             .detach(|| self.inner.contacts_batch(&mesh.inner, &poses))
             .map_err(|e| error::gripper("poses", &e))?;
         let n = out.len();
-        let pts = out
+        let pts: Vec<f64> = out
             .iter()
             .flat_map(|c| c.points.iter().flat_map(|p| [p.x, p.y, p.z]))
             .collect();
-        let nrm = out
+        let nrm: Vec<f64> = out
             .iter()
             .flat_map(|c| c.inward_normals.iter().flat_map(|v| [v.x, v.y, v.z]))
             .collect();
+        finite_output("poses", &pts, 6)?;
+        finite_output("poses", &nrm, 6)?;
         Ok((
             to_numpy(py, &[n], out.iter().map(|c| c.ok).collect())?,
             to_numpy(py, &[n, 2, 3], pts)?,

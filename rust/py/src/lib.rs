@@ -23,6 +23,18 @@ fn _kin(m: &Bound<'_, PyModule>) -> PyResult<()> {
         cgdf_kin::force_closure::DA2_RANK_EPSILON,
     )?;
     m.add("GRIPPERS", cgdf_kin::gripper::KNOWN.to_vec())?;
+    // The input limits (see `cgdf_kin::limits`), refused beyond with a `ValueError`.
+    {
+        use cgdf_kin::limits as l;
+        m.add("MAX_COORDINATE", l::MAX_COORDINATE)?;
+        m.add("MAX_BATCH_ROWS", l::MAX_BATCH_ROWS)?;
+        m.add("MAX_QUERY_POINTS", l::MAX_QUERY_POINTS)?;
+        m.add("MAX_CONE_EDGES", l::MAX_CONE_EDGES)?;
+        m.add("MAX_CONTACT_WRENCHES", l::MAX_CONTACT_WRENCHES)?;
+        m.add("MAX_FRICTION", l::MAX_FRICTION)?;
+        m.add("MIN_TORQUE_RADIUS", l::MIN_TORQUE_RADIUS)?;
+        m.add("MAX_AUDIT_PROBES", l::MAX_AUDIT_PROBES)?;
+    }
     m.add_function(wrap_pyfunction!(lie::so3_exp, m)?)?;
     m.add_function(wrap_pyfunction!(lie::so3_log, m)?)?;
     m.add_function(wrap_pyfunction!(lie::se3_exp, m)?)?;

@@ -6,11 +6,11 @@ use std::convert::Infallible;
 
 use cgdf_kin::lie::{self, LieError};
 use nalgebra::{Matrix3, SMatrix, Vector3, Vector6};
-use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use rayon::prelude::*;
 
-use crate::convert::{finite_rows, map_rows, to_numpy};
+use crate::convert::{finite_output, finite_rows, map_rows, to_numpy, Values};
 use crate::error::{self, value_error};
 
 type Array<'py> = Bound<'py, PyArrayDyn<f64>>;
@@ -54,12 +54,13 @@ fn apply<'py, E: RowError>(
     outer: &[usize],
     f: impl Fn(&[f64], &mut [f64]) -> Result<(), E> + Sync + Send,
 ) -> PyResult<Array<'py>> {
-    let rows = finite_rows(arg, input, inner)?;
-    let (in_len, out_len) = (inner.iter().product(), outer.iter().product());
+    let rows = finite_rows(arg, input, inner, Values::Plain)?;
+    let (in_len, out_len): (usize, usize) = (inner.iter().product(), outer.iter().product());
     let out = py
         .detach(|| map_rows(&rows, in_len, out_len, f))
         .map_err(|(row, e)| e.to_py(arg, row))?;
-    let shape: Vec<usize> = std::iter::once(input.shape()[0])
+    finite_output(arg, &out, out_len)?;
+    let shape: Vec<usize> = std::iter::once(rows.len() / in_len.max(1))
         .chain(outer.iter().copied())
         .collect();
     to_numpy(py, &shape, out)
@@ -112,8 +113,8 @@ pub fn se3_compose<'py>(
     a: PyReadonlyArrayDyn<'py, f64>,
     b: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Array<'py>> {
-    let ra = finite_rows("A", &a, &[4, 4])?;
-    let rb = finite_rows("B", &b, &[4, 4])?;
+    let ra = finite_rows("A", &a, &[4, 4], Values::Plain)?;
+    let rb = finite_rows("B", &b, &[4, 4], Values::Plain)?;
     let (na, nb) = (ra.len() / 16, rb.len() / 16);
     if !(na == nb || na == 1 || nb == 1) {
         return Err(value_error(
@@ -133,20 +134,29 @@ pub fn se3_compose<'py>(
             return Err(error::lie(arg, row, &e));
         }
     }
-    let n = na.max(nb);
+    // Broadcasting as numpy does: a batch of one against a batch of 0 gives 0.
+    let n = if na == 1 { nb } else { na };
     let mut out = vec![0.0; n * 16];
+    // Row `i` of a batch of `len` rows, or its only row when it broadcasts.
+    let row = |rows: &[f64], len: usize, i: usize| {
+        let start = if len == 1 { 0 } else { 16 * i };
+        rows.get(start..start + 16).map(matrix::<4, 4>)
+    };
     py.detach(|| {
         out.par_chunks_mut(16)
             .enumerate()
             .with_min_len(512)
             .try_for_each(|(i, d)| {
-                let x = matrix::<4, 4>(&ra[16 * i.min(na - 1)..][..16]);
-                let y = matrix::<4, 4>(&rb[16 * i.min(nb - 1)..][..16]);
+                // Both exist: n is na or nb and the other side has n rows or one.
+                let (Some(x), Some(y)) = (row(&ra, na, i), row(&rb, nb, i)) else {
+                    return Err((i, LieError::NonFinite));
+                };
                 put(&lie::se3_compose(&x, &y).map_err(|e| (i, e))?, d);
                 Ok::<_, (usize, LieError)>(())
             })
     })
     .map_err(|(row, e)| error::lie("A", row, &e))?;
+    finite_output("A", &out, 16)?;
     to_numpy(py, &[n, 4, 4], out)
 }
 

@@ -1,11 +1,12 @@
 //! The `Mesh` class: validated construction, batched queries, the sign audit.
 
+use cgdf_kin::limits::{first_beyond, MAX_AUDIT_PROBES, MAX_COORDINATE};
 use cgdf_kin::mesh::Mesh;
 use numpy::{PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{points, rows, to_numpy, vectors3};
+use crate::convert::{count, finite_output, points, rows, to_numpy, vectors3};
 use crate::error::{self, value_error};
 
 type Array<'py, T> = Bound<'py, PyArrayDyn<T>>;
@@ -40,9 +41,30 @@ impl PyMesh {
         query: &PyReadonlyArrayDyn<'py, f64>,
         f: impl Fn(&Mesh, &nalgebra::Point3<f64>) -> T + Sync + Send,
     ) -> PyResult<Array<'py, T>> {
-        let q = points("points", query)?;
-        let out = py.detach(|| self.inner.map_points(&q, |p| f(&self.inner, p)));
+        let out = self.per_point_vec(py, query, f)?;
         to_numpy(py, &[out.len()], out)
+    }
+
+    /// [`PyMesh::per_point`] for float results, which must be finite.
+    fn per_point_finite<'py>(
+        &self,
+        py: Python<'py>,
+        query: &PyReadonlyArrayDyn<'py, f64>,
+        f: impl Fn(&Mesh, &nalgebra::Point3<f64>) -> f64 + Sync + Send,
+    ) -> PyResult<Array<'py, f64>> {
+        let out = self.per_point_vec(py, query, f)?;
+        finite_output("points", &out, 1)?;
+        to_numpy(py, &[out.len()], out)
+    }
+
+    fn per_point_vec<T: Send>(
+        &self,
+        py: Python<'_>,
+        query: &PyReadonlyArrayDyn<'_, f64>,
+        f: impl Fn(&Mesh, &nalgebra::Point3<f64>) -> T + Sync + Send,
+    ) -> PyResult<Vec<T>> {
+        let q = points("points", query)?;
+        Ok(py.detach(|| self.inner.map_points(&q, |p| f(&self.inner, p))))
     }
 }
 
@@ -54,6 +76,16 @@ impl PyMesh {
         faces: PyReadonlyArrayDyn<'_, i64>,
     ) -> PyResult<Self> {
         let v = rows("vertices", &vertices, &[3])?;
+        // NaN and infinity are left to `Mesh::new`, which names the vertex.
+        if let Some(i) = first_beyond(&v) {
+            return Err(value_error(
+                "vertices",
+                format!(
+                    "coordinates beyond ±{MAX_COORDINATE:e} m (row {}; limit MAX_COORDINATE)",
+                    i / 3
+                ),
+            ));
+        }
         let f = rows("faces", &faces, &[3])?;
         let v: Vec<[f64; 3]> = v.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         let f: Vec<[i64; 3]> = f.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
@@ -121,20 +153,24 @@ impl PyMesh {
         if max_dist.is_nan() || max_dist < 0.0 {
             return Err(value_error(
                 "max_dist",
-                format!("must be >= 0, got {max_dist}"),
+                format!("must be >= 0, got {max_dist:?}"),
             ));
         }
         let hits = py.detach(|| self.inner.ray_cast_batch(&o, &d, max_dist));
         let n = hits.len();
         let hit = hits.iter().map(Option::is_some).collect();
+        // Misses are infinitely far by design; hits must be finite.
+        let found: Vec<f64> = hits.iter().flatten().map(|h| h.distance).collect();
+        finite_output("origins", &found, 1)?;
         let dist = hits
             .iter()
             .map(|h| h.map_or(f64::INFINITY, |h| h.distance))
             .collect();
-        let normal = hits
+        let normal: Vec<f64> = hits
             .iter()
             .flat_map(|h| h.map_or([0.0; 3], |h| [h.normal.x, h.normal.y, h.normal.z]))
             .collect();
+        finite_output("origins", &normal, 3)?;
         let face = hits
             .iter()
             .map(|h| h.map_or(-1, |h| h.face as i64))
@@ -156,6 +192,11 @@ impl PyMesh {
         let q = crate::convert::points("points", &points)?;
         let res = py.detach(|| self.inner.map_points(&q, |p| self.inner.closest_point(p)));
         let n = res.len();
+        let closest: Vec<f64> = res
+            .iter()
+            .flat_map(|c| [c.point.x, c.point.y, c.point.z, c.distance])
+            .collect();
+        finite_output("points", &closest, 4)?;
         Ok((
             to_numpy(
                 py,
@@ -175,7 +216,7 @@ impl PyMesh {
         py: Python<'py>,
         points: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Array<'py, f64>> {
-        self.per_point(py, &points, Mesh::signed_distance)
+        self.per_point_finite(py, &points, Mesh::signed_distance)
     }
 
     fn contains<'py>(
@@ -191,7 +232,7 @@ impl PyMesh {
         py: Python<'py>,
         points: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Array<'py, f64>> {
-        self.per_point(py, &points, Mesh::winding_number)
+        self.per_point_finite(py, &points, Mesh::winding_number)
     }
 
     fn fast_winding_number<'py>(
@@ -199,17 +240,19 @@ impl PyMesh {
         py: Python<'py>,
         points: PyReadonlyArrayDyn<'py, f64>,
     ) -> PyResult<Array<'py, f64>> {
-        self.per_point(py, &points, Mesh::fast_winding_number)
+        self.per_point_finite(py, &points, Mesh::fast_winding_number)
     }
 
     /// The sign audit as a dict (see `cgdf.kin.Mesh.sign_audit`).
     fn sign_audit<'py>(
         &self,
         py: Python<'py>,
-        n_points: usize,
-        seed: u64,
+        n_points: &Bound<'py, PyAny>,
+        seed: &Bound<'py, PyAny>,
         band: f64,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let n_points = count("n_points", n_points, 1, MAX_AUDIT_PROBES as u64)?;
+        let seed = count("seed", seed, 0, u64::MAX)? as u64;
         let a = py
             .detach(|| self.inner.sign_audit(n_points, seed, band))
             .map_err(|e| error::mesh(&e))?;
