@@ -2,6 +2,11 @@
 
 Only this package imports the extension. Inputs may be numpy arrays, nested lists or torch
 tensors; everything crosses into Rust as contiguous float64 and comes back as numpy.
+
+Every function refuses input it cannot handle with ``ValueError`` (``TypeError`` for the wrong
+kind of object) naming the argument: wrong shapes, NaN or infinity, values or sizes beyond the
+limits of :mod:`cgdf.kin.limits` (coordinates beyond ±1e6 m, more than 2**24 rows, ...). Within
+them the results are finite and the time is bounded by the input; the core never panics.
 """
 
 from cgdf.kin.force_closure import (
@@ -25,12 +30,30 @@ from cgdf.kin.lie import (
     so3_left_jacobian,
     so3_log,
 )
+from cgdf.kin.limits import (
+    MAX_AUDIT_PROBES,
+    MAX_BATCH_ROWS,
+    MAX_CONE_EDGES,
+    MAX_CONTACT_WRENCHES,
+    MAX_COORDINATE,
+    MAX_FRICTION,
+    MAX_QUERY_POINTS,
+    MIN_TORQUE_RADIUS,
+)
 from cgdf.kin.mesh import Mesh, SignAudit
 
 __all__ = [
     "DA2_RANK_EPSILON",
     "FRICTION_MU",
     "GRIPPERS",
+    "MAX_AUDIT_PROBES",
+    "MAX_BATCH_ROWS",
+    "MAX_CONE_EDGES",
+    "MAX_CONTACT_WRENCHES",
+    "MAX_COORDINATE",
+    "MAX_FRICTION",
+    "MAX_QUERY_POINTS",
+    "MIN_TORQUE_RADIUS",
     "ORTHONORMAL_TOLERANCE",
     "Contacts",
     "Da2Quality",

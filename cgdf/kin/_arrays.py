@@ -1,4 +1,8 @@
-"""Conversion of user input to the contiguous float64 batches the extension takes."""
+"""Conversion of user input to the contiguous float64 batches the extension takes.
+
+The extension checks values and sizes against the limits in :mod:`cgdf.kin.limits`; this module
+only turns what Python cannot convert (huge ints, NaN as a count) into ``ValueError``.
+"""
 
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ def as_batch(value: Any, inner: tuple[int, ...], name: str) -> tuple[np.ndarray,
         value = value.detach().cpu().numpy()
     try:
         array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(
             f"{name}: expected an array of numbers, got {type(value).__name__}"
         ) from exc
@@ -37,3 +41,20 @@ def as_batch(value: Any, inner: tuple[int, ...], name: str) -> tuple[np.ndarray,
 def unbatch(array: np.ndarray, single: bool) -> np.ndarray:
     """Drops the batch axis added by :func:`as_batch` for a single item."""
     return array[0] if single else array
+
+
+def as_int(value: Any, name: str) -> int:
+    """``int(value)``, with a ``ValueError`` naming ``name`` for NaN or infinity (the extension
+    refuses integers outside its limits, however large, with a ``ValueError`` too)."""
+    try:
+        return int(value)
+    except (OverflowError, ValueError) as exc:
+        raise ValueError(f"{name}: expected an integer, got {value!r}") from exc
+
+
+def as_float(value: Any, name: str) -> float:
+    """``float(value)``, with a ``ValueError`` naming ``name`` for an int too large for a float."""
+    try:
+        return float(value)
+    except OverflowError as exc:
+        raise ValueError(f"{name}: beyond the float range, got {value!r}") from exc

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cgdf import _kin
-from cgdf.kin._arrays import as_batch
+from cgdf.kin._arrays import as_batch, as_float, as_int
 
 DA2_RANK_EPSILON: float = _kin.DA2_RANK_EPSILON
 FRICTION_MU: float = 0.4
@@ -27,7 +27,12 @@ antipodal cone, the labels' and the metrics' force closure, antipodality checks 
 
 
 def _contact_sets(points: Any, normals: Any) -> tuple[np.ndarray, np.ndarray, bool]:
-    p = np.asarray(points, dtype=np.float64)
+    try:
+        p = np.asarray(points, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ValueError(
+            f"points: expected an array of numbers, got {type(points).__name__}"
+        ) from exc
     if p.ndim not in (2, 3) or p.shape[-1] != 3:
         raise ValueError(f"points: expected shape (N, k, 3) or (k, 3), got {p.shape}")
     k = p.shape[-2]
@@ -78,13 +83,23 @@ def friction_cone_closure(
     Args:
         points: contact points (m), object frame.
         normals: unit normals pointing into the object.
-        mu: Coulomb friction coefficient.
-        cone_edges: edges of the linearised cone.
-        torque_radius: torques are divided by it (m); default the farthest contact's distance
-            from the origin, which makes epsilon scale-free.
+        mu: Coulomb friction coefficient, in ``[0, MAX_FRICTION]`` (10).
+        cone_edges: edges of the linearised cone, in ``[3, MAX_CONE_EDGES]`` (32), and at most
+            ``MAX_CONTACT_WRENCHES`` (128) contacts times edges per set: the hull's cost grows
+            with about the cube of that number.
+        torque_radius: torques are divided by it (m), in ``[MIN_TORQUE_RADIUS, MAX_COORDINATE]``;
+            default the farthest contact's distance from the origin, which makes epsilon
+            scale-free.
+
+    Raises:
+        ValueError: naming the argument, for bad shapes, non-finite values, coordinates beyond
+            ±``MAX_COORDINATE`` or parameters beyond the limits of :mod:`cgdf.kin.limits`.
     """
     p, n, single = _contact_sets(points, normals)
-    fc, eps, rank = _kin.friction_cone_closure(p, n, float(mu), int(cone_edges), torque_radius)
+    radius = None if torque_radius is None else as_float(torque_radius, "torque_radius")
+    fc, eps, rank = _kin.friction_cone_closure(
+        p, n, as_float(mu, "mu"), as_int(cone_edges, "cone_edges"), radius
+    )
     if single:
         return FrictionClosure(fc[0], eps[0], rank[0])
     return FrictionClosure(fc, eps, rank)

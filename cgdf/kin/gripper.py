@@ -12,7 +12,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cgdf import _kin
-from cgdf.kin._arrays import as_batch, unbatch
+from cgdf.kin._arrays import as_batch, as_float, as_int, unbatch
 from cgdf.kin.mesh import Mesh
 
 GRIPPERS: tuple[str, ...] = tuple(_kin.GRIPPERS)
@@ -66,20 +66,22 @@ class Gripper:
 
     def swept_back(self, distance: float) -> "Gripper":
         """The volume swept while backing out ``distance`` (m) along the approach: each part
-        stretched toward -y. Testing it for collision checks the whole approach path at once."""
-        return Gripper(self._inner.swept_back(float(distance)))
+        stretched toward -y. Testing it for collision checks the whole approach path at once.
+        ``distance`` must be in ``[0, MAX_COORDINATE]`` (see :mod:`cgdf.kin.limits`)."""
+        return Gripper(self._inner.swept_back(as_float(distance, "distance")))
 
     def marker_segments(self) -> np.ndarray:
         """``(S, 2, 3)`` line segments (gripper frame) for drawing."""
         return self._inner.marker_segments()
 
     def query_points(self, n: int) -> np.ndarray:
-        """``(n, 3)`` points spread evenly along the gripper (gripper frame), deterministic."""
-        return self._inner.query_points(int(n))
+        """``(n, 3)`` points spread evenly along the gripper (gripper frame), deterministic;
+        ``1 <= n <= MAX_QUERY_POINTS`` (1e6, see :mod:`cgdf.kin.limits`)."""
+        return self._inner.query_points(as_int(n, "n"))
 
     def in_collision(self, mesh: Mesh, poses: Any) -> np.ndarray:
         """Whether the gripper at each pose ``(N, 4, 4)`` (mesh frame) touches the surface or
-        lies inside the object."""
+        lies inside the object. Pose entries within ±``MAX_COORDINATE`` (m)."""
         p, single = as_batch(poses, (4, 4), "poses")
         return unbatch(self._inner.in_collision(_inner(mesh), p), single)
 

@@ -4,7 +4,9 @@ Every function takes one item or a batch (leading axis N) and returns the same. 
 of SE(3) are ordered ``[rho, omega]`` (translation part first) and :func:`se3_exp` is the true
 group exponential. Rotation blocks within ``ORTHONORMAL_TOLERANCE`` (Frobenius norm of
 ``R^T R - I``) of a rotation are projected onto the nearest rotation; anything further off raises
-``ValueError``.
+``ValueError``. Every entry of an input must be finite and within ±``MAX_COORDINATE`` (1e6: m
+for translations, rad for rotation vectors; see :mod:`cgdf.kin.limits`), and the results are then
+finite; beyond, the call raises ``ValueError`` naming the argument.
 """
 
 from __future__ import annotations

@@ -7,13 +7,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cgdf import _kin
-from cgdf.kin._arrays import as_batch, unbatch
+from cgdf.kin._arrays import as_batch, as_float, as_int, unbatch
 
 
 def _faces_array(faces: Any) -> np.ndarray:
     array = np.asarray(faces)
     if array.dtype.kind == "f":
-        if not np.all(np.isfinite(array)) or np.any(array != np.round(array)):
+        # Beyond int64 the cast is undefined (and warns): no such index exists anyway.
+        if (not np.all(np.isfinite(array)) or np.any(array != np.round(array))
+                or np.any(np.abs(array) > 2.0**62)):
             raise ValueError("faces: expected integer vertex indices")
     elif array.dtype.kind not in "iu":
         raise ValueError(f"faces: expected integer vertex indices, got dtype {array.dtype}")
@@ -76,9 +78,13 @@ class Mesh:
         vertices: ``(V, 3)`` float coordinates.
         faces: ``(F, 3)`` integer vertex indices, counter-clockwise seen from outside.
 
+    Vertices and every query's points must lie within ±``MAX_COORDINATE`` (1e6 m) and a query
+    may hold at most ``MAX_BATCH_ROWS`` points (see :mod:`cgdf.kin.limits`); beyond, and for NaN or
+    infinity, the call raises ``ValueError`` naming the argument.
+
     Raises:
-        ValueError: naming ``vertices`` or ``faces`` for empty, non-finite, out-of-range or all
-            degenerate input.
+        ValueError: naming ``vertices`` or ``faces`` for empty, non-finite, out-of-range (beyond
+            ±1e6 m), or all degenerate input.
     """
 
     def __init__(self, vertices: Any, faces: Any) -> None:
@@ -134,7 +140,7 @@ class Mesh:
         """
         o, single = as_batch(origins, (3,), "origins")
         d, _ = as_batch(dirs, (3,), "dirs")
-        out = self._inner.ray_cast(o, d, float(max_dist))
+        out = self._inner.ray_cast(o, d, as_float(max_dist, "max_dist"))
         return tuple(unbatch(x, single) for x in out)
 
     def closest_point(self, points: Any):
@@ -177,16 +183,16 @@ class Mesh:
         report a mesh with ``disagreements > 0`` instead of scoring it.
 
         Raises:
-            ValueError: naming ``n_points`` (< 1), ``seed`` (negative) or ``band`` (negative or not
-                finite).
+            ValueError: naming ``n_points`` (< 1 or > ``MAX_AUDIT_PROBES`` = 100 000), ``seed``
+                (negative or >= 2**64) or ``band`` (negative, not finite or > ``MAX_COORDINATE``).
         """
-        n = int(n_points)
+        n = as_int(n_points, "n_points")
         if n < 1:
             raise ValueError(f"n_points: must be at least 1, got {n_points}")
-        s = int(seed)
+        s = as_int(seed, "seed")
         if s < 0:
             raise ValueError(f"seed: must be >= 0, got {seed}")
-        return SignAudit(**self._inner.sign_audit(n, s, float(band)))
+        return SignAudit(**self._inner.sign_audit(n, s, as_float(band, "band")))
 
     def __repr__(self) -> str:
         return repr(self._inner)

@@ -120,7 +120,7 @@ def test_bad_input(small_box):
         g.in_collision(mesh, np.full((4, 4), np.nan))
     with pytest.raises(ValueError, match="mesh: expected cgdf.kin.Mesh"):
         g.in_collision(small_box, np.eye(4))
-    with pytest.raises(ValueError, match="n: must be positive"):
+    with pytest.raises(ValueError, match="n: must be >= 1 and <= 1000000, got 0"):
         g.query_points(0)
 
 
