@@ -111,14 +111,13 @@ def blueprint(runs: list[Run], stats: list[RunStats], tracks: bool):
 def legend(runs: list[Run], options: RecordingOptions, scale: EnergyScale, align: bool) -> str:
     thresholds = {r.log.metadata.get("threshold") for r in runs}
     threshold = thresholds.pop() if len(thresholds) == 1 else None  # one δ, or none to show
-    n = max(len(r.log.regions) for r in runs)
     lines = ["## Runs", ""]
     lines += [f"- {colour_name(r.colour)}: **{r.label}**" for r in runs]
     lines += ["", "(each run's colour in every plot and for its tracks)"]
     lines += ["", "## Markers", "",
               status_legend() if options.colour == "status" else scale.legend(threshold),
               "", "Hover a gripper to see its region, index and energies at the step.",
-              _regions_line(n),
+              _regions_line(runs),
               "Final arm sets: thick, yellow, `final/sets/<rank>` (1 = best); hover for their "
               "grasps and energy."]
     if options.tracks:
@@ -130,11 +129,21 @@ def legend(runs: list[Run], options: RecordingOptions, scale: EnergyScale, align
     return "\n".join(lines)
 
 
-def _regions_line(n: int) -> str:
-    if n == 0:
+def _regions_line(runs: list[Run]) -> str:
+    widest = max(runs, key=lambda r: len(r.log.regions))
+    if not widest.log.regions:
         return "No target regions (unconstrained)."
-    return "Regions (points): " + ", ".join(f"{colour_name(region_colour(i))} "
-                                            f"{paths.region_key(i)}" for i in range(n)) + "."
+    return "Regions (points): " + ", ".join(
+        f"{colour_name(region_colour(i))} {region_label(widest, i)}"
+        for i in range(len(widest.log.regions))) + "."
+
+
+def region_label(run: Run, i: int) -> str:
+    """``region_1 (legs)``: the key, with the region's own name when it has one."""
+    key = paths.region_key(i)
+    names = run.log.region_names
+    name = names[i] if i < len(names) else key
+    return key if name == key else f"{key} ({name})"
 
 
 def _plot(runs: list[Run], name: str, title: str):
@@ -161,7 +170,7 @@ def _replay(stream, run: Run, st: RunStats, options: RecordingOptions, scale: En
     for i, s in enumerate(log.steps):
         _set_time(stream, s.step, s.k, align)
         if polyline is not None and s.step % options.marker_every == 0:
-            _markers(stream, base, run.label, s, polyline, st, options.colour, scale)
+            _markers(stream, run, s, polyline, st, options.colour, scale)
         for r, g in tracks:
             stream.log(f"{base}/track/{paths.region_key(r)}/grasp_{g}",
                        rr.Points3D(st.centers[i, r, g], radii=0.006, colors=run.colour,
@@ -204,16 +213,18 @@ def _series(stream, run: Run, st: RunStats, align: bool) -> None:
         _send(stream, entity, st, values, align)
 
 
-def _markers(stream, base: str, label: str, s, polyline, st: RunStats, mode: str,
+def _markers(stream, run: Run, s, polyline, st: RunStats, mode: str,
              scale: EnergyScale) -> None:
     import rerun as rr
 
+    base = f"/{run.key}"
     for r in range(s.object_from_grasp.shape[0]):
+        where = f"{run.label} · {region_label(run, r)}"
         if mode == "status" and st.status is not None:
             colours = status_colours(st.status[r])
         else:
             colours = scale.colours(s.e_full[r])
-        labels = [f"{label} · {paths.region_key(r)} grasp {g} · e′ {ef:.3f} · e″ {ep:.3f}"
+        labels = [f"{where} grasp {g} · e′ {ef:.3f} · e″ {ep:.3f}"
                   for g, (ef, ep) in enumerate(zip(s.e_full[r].tolist(), s.e_part[r].tolist()))]
         stream.log(f"{base}/{paths.region_grasps(r)}/{paths.MARKERS}", rr.LineStrips3D(
             gripper_strips(s.object_from_grasp[r], polyline), colors=colours, labels=labels,

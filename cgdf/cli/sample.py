@@ -28,12 +28,18 @@ def register(sub) -> None:
                        help="K random regions (farthest-point seeds, k nearest points)")
     where.add_argument("--region-file", type=Path, help="regions as JSON: {\"regions\": [...]}")
     where.add_argument("--unconstrained", action="store_true", help="no regions: the whole object")
+    where.add_argument("--region", action="append", dest="region_names", metavar="PART",
+                       help="a region by part name, one per arm (repeat: --region legs "
+                            "--region back); `cgdf parts MESH` lists them")
     sample.add_argument("--region-size", type=int, default=r["size"],
                         help="points per random region (of the 1000-point cloud)")
     sample.add_argument("--rerun", metavar="FILE.rrd", type=Path,
                         help="also save a rerun recording")
     sample.add_argument("--spawn", action="store_true", help="also stream to a rerun viewer")
     sample.set_defaults(func=_sample)
+    parts = add_command(sub, "parts", "the part names of an input, for `cgdf sample --region`")
+    parts.add_argument("input", metavar="MESH", help="procedural object's or dataset .h5 file")
+    parts.set_defaults(func=_parts)
     demo = add_command(sub, "demo", "the main job: two arms on a procedural chair with the "
                                     "shipped model")
     demo.add_argument("--out", type=Path, default=Path("cgdf-demo"),
@@ -83,7 +89,8 @@ def _sample(args: argparse.Namespace) -> int:
     from cgdf.sampling.job import run_job
 
     regions = RegionRequest(count=args.regions, size=args.region_size, file=args.region_file,
-                            unconstrained=args.unconstrained)
+                            unconstrained=args.unconstrained,
+                            names=tuple(args.region_names or ()))
     job = _job(args, Path(args.out), regions, rerun=args.rerun, spawn=args.spawn,
                reject_collisions=args.reject_collisions)
     inp = load_input(args.input, seed=args.seed)
@@ -95,6 +102,23 @@ def _sample(args: argparse.Namespace) -> int:
     summary = run_job(job, inp)
     print_summary(job, summary, inp.has_mesh)
     print(f"next: cgdf-explore {job.out} --serve   (or --summary, --save RUN.rrd)")
+    return 0
+
+
+def _parts(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from cgdf.sampling.inputs import load_input
+
+    inp = load_input(args.input)
+    if not inp.part_names:
+        print(f"{inp.name}: no part labels (procedural objects and dataset .h5 files carry "
+              "them); regions by --regions, --region-file or --unconstrained")
+        return 0
+    counts = np.bincount(inp.point_parts, minlength=len(inp.part_names))
+    print(f"{inp.name}: {len(inp.part_names)} parts (cloud points of {len(inp.cloud)})")
+    for name, n in zip(inp.part_names, counts):
+        print(f"  {name:<12} {n:5d}")
     return 0
 
 

@@ -21,6 +21,7 @@ from cgdf.progress import ProgressBar
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord
 from cgdf.runlog.sink import FanOut
 from cgdf.sampling.inputs import SampleInput
+from cgdf.sampling.part_names import match_part
 from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, select
 
 RANKINGS = ("energy", "force_closure")
@@ -38,6 +39,9 @@ class RegionRequest:
     """Regions as JSON (``{"regions": [...]}``); replaces the random ones."""
     unconstrained: bool = False
     """No regions: sample on the whole object."""
+    names: tuple[str, ...] = ()
+    """Regions by part name (``legs``, ``"the chair's back"``), one per arm; replaces the
+    random ones (see :mod:`cgdf.sampling.part_names`)."""
 
     def __post_init__(self) -> None:
         if self.count < 1:
@@ -136,8 +140,10 @@ def choose_regions(request: RegionRequest, inp: SampleInput, seed: int
     rng = np.random.default_rng(seed)
     if request.unconstrained:
         return [], [], []
-    if request.file is not None:
-        specs = read_region_file(request.file)
+    if request.names or request.file is not None:
+        specs = ([RegionSpec("part", name=part, part=part)
+                  for part in (match_part(n, inp.part_names) for n in request.names)]
+                 if request.names else read_region_file(request.file))
         regions = [select(s, inp.cloud, point_parts=inp.point_parts, part_names=inp.part_names,
                           rng=rng) for s in specs]
         names = [s.name or f"region_{i}" for i, s in enumerate(specs)]
