@@ -1,8 +1,9 @@
 """``cgdf eval RUN.mcap|GRASPS.h5``: the paper's metrics of one sampling run (TG, FC, GSR, SE).
 
-FC and GSR are computed over the run's sampled arm pairs (what the sampler produced, before any
-ranking): grasp ``i`` of region 0 with grasp ``i`` of region 1, or, for an unconstrained run,
-grasp ``i`` with grasp ``i + G/2``. FC is also reported over the ranked arm sets.
+FC is computed over the run's sampled arm sets (what the sampler produced, before any ranking):
+grasp ``i`` of every region together (K regions: K-arm sets, the 2K jaw contacts in one test),
+or, for an unconstrained run, grasp ``i`` with grasp ``i + G/2``; and over the ranked arm sets.
+GSR lifts the sampled pairs of regions 0 and 1 (the MuJoCo lift is two-armed).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from cgdf import kin
 from cgdf.eval.metrics import sample_efficiency
-from cgdf.grasp import dual_arm_force_closure, sign_record, target_grasps
+from cgdf.grasp import arm_set_force_closure, sign_record, target_grasps
 
 if TYPE_CHECKING:
     from cgdf.sim import LiftConfig
@@ -97,6 +98,15 @@ def _from_h5(path: Path) -> RunGrasps:
         return RunGrasps(f["cgdf/samples/poses"][()], f["cgdf/samples/kept"][()],
                          f["cgdf/cloud"][()], list(regions), f["cgdf/set_grasps"][()], mesh,
                          _gripper(metadata, path), metadata)
+
+
+def sampled_sets(run: RunGrasps) -> np.ndarray:
+    """The run's sampled arm sets ``(G, K, 4, 4)``: grasp ``g`` of every region (K = the
+    number of regions, two or more), or, with one grasp set, the pairs of
+    :func:`sampled_pairs`."""
+    if run.object_from_grasp.shape[0] >= 2:
+        return np.swapaxes(run.object_from_grasp, 0, 1)
+    return sampled_pairs(run)
 
 
 def sampled_pairs(run: RunGrasps) -> np.ndarray:
@@ -183,14 +193,15 @@ def trace_pair(run: RunGrasps, index: int, path: str | os.PathLike,
 def _fc(run: RunGrasps, mu: float) -> dict:
     if run.mesh is None:
         raise ValueError("FC needs the object's mesh; this run was sampled on a point cloud")
-    result = dual_arm_force_closure(run.mesh, sampled_pairs(run), gripper=run.gripper,
-                                    mu=mu).shares()
-    out = {"fc_pairs": result["pairs"], "fc_collision": result["collision"],
-           "fc_da2": result["fc_da2"], "fc_cone": result["fc_cone"], "fc_mu": mu}
+    sampled = sampled_sets(run)
+    result = arm_set_force_closure(run.mesh, sampled, gripper=run.gripper, mu=mu).shares()
+    out = {"fc_pairs": result["pairs"], "fc_arms": int(sampled.shape[1]),
+           "fc_collision": result["collision"], "fc_da2": result["fc_da2"],
+           "fc_cone": result["fc_cone"], "fc_mu": mu}
     if len(run.set_grasps) and run.set_grasps.shape[1] >= 2:  # one-arm sets close no pair
-        sets = np.stack([np.stack([run.object_from_grasp[r, g] for r, g in enumerate(s[:2])])
+        sets = np.stack([np.stack([run.object_from_grasp[r, g] for r, g in enumerate(s)])
                          for s in run.set_grasps])
-        ranked = dual_arm_force_closure(run.mesh, sets, gripper=run.gripper, mu=mu).shares()
+        ranked = arm_set_force_closure(run.mesh, sets, gripper=run.gripper, mu=mu).shares()
         out.update(sets_fc_da2=ranked["fc_da2"], sets_fc_cone=ranked["fc_cone"],
                    sets=ranked["pairs"])
     return out
@@ -202,7 +213,8 @@ def format_report(path: str, r: dict) -> str:
         per = ", ".join(f"{v:.1%}" for v in r["tg_per_region"])
         lines.append(f"  TG  {r['tg']:.1%} on target (per region {per}; kept {r['tg_kept']:.1%})")
     if "fc_pairs" in r:
-        lines.append(f"  FC  {r['fc_pairs']} sampled pairs: DA² {r['fc_da2']:.1%}, friction cone "
+        what = "pairs" if r.get("fc_arms", 2) == 2 else f"{r['fc_arms']}-arm sets"
+        lines.append(f"  FC  {r['fc_pairs']} sampled {what}: DA² {r['fc_da2']:.1%}, friction cone "
                      f"(mu {r['fc_mu']}) {r['fc_cone']:.1%}, colliding {r['fc_collision']:.1%}")
         if "sets" in r:
             lines.append(f"      {r['sets']} ranked sets: DA² {r['sets_fc_da2']:.1%}, "

@@ -74,19 +74,30 @@ def dual_arm_force_closure(mesh: kin.Mesh, pairs: np.ndarray, *, gripper: str = 
     pairs = np.asarray(pairs, dtype=np.float64)
     if pairs.ndim != 4 or pairs.shape[1:] != (2, 4, 4):
         raise ValueError(f"pairs: expected shape (N, 2, 4, 4), got {pairs.shape}")
-    n = len(pairs)
+    return arm_set_force_closure(mesh, pairs, gripper=gripper, mu=mu)
+
+
+def arm_set_force_closure(mesh: kin.Mesh, sets: np.ndarray, *, gripper: str = "da2",
+                          mu: float = kin.FRICTION_MU) -> PairClosure:
+    """FC of K-arm sets ``(N, K, 4, 4)``, K ≥ 2: the 2K jaw contacts of all arms together in
+    DA²'s test and the friction-cone test (both take any number of contacts; DA²'s estimator
+    was defined for two arms, so for K > 2 it is its natural extension, not the paper's)."""
+    sets = np.asarray(sets, dtype=np.float64)
+    if sets.ndim != 4 or sets.shape[2:] != (4, 4) or sets.shape[1] < 2:
+        raise ValueError(f"sets: expected shape (N, K, 4, 4) with K >= 2, got {sets.shape}")
+    n, k = sets.shape[:2]
     hand = kin.Gripper.named(gripper)
-    flat = pairs.reshape(-1, 4, 4)
-    collides = hand.in_collision(mesh, flat).reshape(n, 2).any(axis=1) if n else np.zeros(0, bool)
+    flat = sets.reshape(-1, 4, 4)
+    collides = hand.in_collision(mesh, flat).reshape(n, k).any(axis=1) if n else np.zeros(0, bool)
     da2_pass, cone_pass = np.zeros(n, bool), np.zeros(n, bool)
     epsilon = np.full(n, -np.inf)
     contacts = np.zeros(n, bool)
     if n:
         jaws = hand.contacts(mesh, flat)
-        contacts = jaws.ok.reshape(n, 2).all(axis=1) & ~collides
+        contacts = jaws.ok.reshape(n, k).all(axis=1) & ~collides
         if contacts.any():
-            points = jaws.points.reshape(n, 4, 3)[contacts]
-            normals = jaws.normals.reshape(n, 4, 3)[contacts]
+            points = jaws.points.reshape(n, 2 * k, 3)[contacts]
+            normals = jaws.normals.reshape(n, 2 * k, 3)[contacts]
             da2_pass[contacts] = kin.da2_qualities(points, normals).accepted
             cone = kin.friction_cone_closure(points, normals, mu=mu)
             cone_pass[contacts], epsilon[contacts] = cone.force_closure, cone.epsilon
