@@ -58,6 +58,8 @@ def register(sub) -> None:
     table.add_argument("--out", default="eval-table", help="directory for results (resumable)")
     table.add_argument("--n-grasps", type=int, default=d["n_grasps"], help="grasps per region")
     table.add_argument("--max-objects", type=int, default=None, help="first N objects per split")
+    table.add_argument("--arms", type=int, default=d["regions"],
+                       help="target regions (arms) per object; FC scores K-arm sets")
     start_argument(table)
     schedule_arguments(table)
     _mu_argument(table)
@@ -128,8 +130,10 @@ def _eval_table(args: argparse.Namespace) -> int:
 
     if args.n_grasps < 1:
         raise ValueError("--n-grasps must be >= 1")
+    if args.arms < 2:
+        raise ValueError(f"--arms must be >= 2 (arm sets), got {args.arms}")
     config = TableConfig(n_grasps=args.n_grasps, schedule=schedule_from(args), start=args.start,
-                         mu=args.mu,
+                         mu=args.mu, regions=args.arms,
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
     table = run_table(args.models, args.data, args.out,
                       splits=tuple(args.splits or ("test", "test_category")), config=config,

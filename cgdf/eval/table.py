@@ -59,8 +59,10 @@ ROWS = [  # (setting, metric, what it is)
 @dataclass(frozen=True)
 class TableConfig:
     n_grasps: int = 100
-    """Grasps per region (unconstrained runs sample twice as many, for as many pairs)."""
+    """Grasps per region (unconstrained runs sample ``regions`` times as many, for as many
+    arm sets)."""
     regions: int = 2
+    """Arms: target regions per object (``--arms``); FC scores K-arm sets, GSR the first two."""
     region_size: int = 100
     cloud_points: int = 1000
     schedule: LangevinSchedule = LangevinSchedule()
@@ -93,13 +95,18 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
                             start=config.start)
         result = sample(model, cloud, None if guidance == "none" else regions, cfg,
                         threshold=threshold)
+        poses, kept = result.object_from_grasp, result.kept
+        if guidance == "none":  # K rows of n: grasp i of every row is a K-arm set
+            poses = poses.reshape(config.regions, -1, 4, 4)
+            kept = kept.reshape(config.regions, -1)
         run_regions = [] if guidance == "none" else regions
-        return RunGrasps(result.object_from_grasp, result.kept, cloud, run_regions,
-                         np.zeros((0, config.regions), int), mesh, gripper)
+        return RunGrasps(poses, kept, cloud, run_regions, np.zeros((0, config.regions), int),
+                         mesh, gripper)
 
     kw = dict(mu=config.mu, lift=config.lift, workers=config.workers)
     out = {"object": f.mesh.name,
-           "unconstrained": evaluate(run("none", 2 * config.n_grasps), ("fc", "gsr", "se"), **kw),
+           "unconstrained": evaluate(run("none", config.regions * config.n_grasps),
+                                     ("fc", "gsr", "se"), **kw),
            "constrained": evaluate(run("part", config.n_grasps), ("tg", "fc", "gsr", "se"), **kw),
            "naive": {"se": sample_efficiency(run("naive", config.n_grasps).kept)}}
     try:

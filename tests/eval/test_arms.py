@@ -52,3 +52,19 @@ def test_a_three_region_run_is_scored_over_its_three_arm_sets(runs, capsys):
     assert report["fc_cone"] == expected["fc_cone"] and report["fc_da2"] == expected["fc_da2"]
     assert main(["eval", str(runs["other"]), "--metrics", "fc"]) == 0
     assert "5 sampled 3-arm sets" in capsys.readouterr().out
+
+
+def test_the_table_with_three_arms_scores_three_arm_sets(fitted_chair, chair_only, tmp_path):
+    from dataclasses import replace
+
+    from cgdf.eval.table import run_table
+    from tests.eval.test_table import QUICK
+
+    table = run_table([fitted_chair], chair_only, tmp_path / "t3", splits=("test",),
+                      config=replace(QUICK, regions=3), progress=False)
+    (result,) = table.per_object[("model", "test")]
+    for setting in ("constrained", "unconstrained"):
+        assert result[setting]["fc_arms"] == 3 and result[setting]["fc_pairs"] == 4
+    constrained = result["constrained"]
+    assert constrained["regions"] == 3 and len(constrained["tg_per_region"]) == 3
+    assert result["unconstrained"]["gsr_pairs"] == 4  # the lift takes the first two arms
