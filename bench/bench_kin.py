@@ -25,6 +25,15 @@ from scipy.spatial.transform import Rotation
 from cgdf import kin
 
 
+def query_points(rng: np.random.Generator, n: int) -> dict[str, np.ndarray]:
+    """``n`` points near the 0.5 m sphere's surface (where SDF training samples live), and
+    ``n`` uniform in a box, which puts many deep inside, where every face is almost equally far
+    and a BVH prunes little."""
+    radial = rng.normal(size=(n, 3))
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    return {"near surface": radial * rng.uniform(0.45, 0.55, size=(n, 1)),
+            "uniform in box": rng.uniform(-0.8, 0.8, size=(n, 3))}
+
 def best_of(fn, repeat=3):
     """Best wall time of ``repeat`` calls (s)."""
     times = []
@@ -70,11 +79,7 @@ def baseline_rows(base, sphere, rng, scale):
     a, b = best_of_pair(lambda: ours.ray_cast(o, d, np.inf), lambda: theirs.ray_cast(o, d, np.inf))
     row("ray cast (first hit)", n, a, "baseline build", b)
     n = int(500_000 * scale)
-    radial = rng.normal(size=(n, 3))
-    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-    cases = {"near surface": radial * rng.uniform(0.45, 0.55, size=(n, 1)),
-             "uniform in box": rng.uniform(-0.8, 0.8, size=(n, 3))}
-    for label, points in cases.items():
+    for label, points in query_points(rng, n).items():
         for query in ("signed_distance", "contains"):
             a, b = best_of_pair(lambda q=query, p=points: getattr(ours, q)(p),
                                 lambda q=query, p=points: getattr(theirs, q)(p))
@@ -164,13 +169,7 @@ def main():
     row("ray cast (first hit)", n, ours, "libigl ray_mesh_intersect", ref, m)
 
     n = int(500_000 * scale)
-    # Near the surface (where SDF training samples live), and uniform in a box, which puts many
-    # points deep inside the sphere where every face is almost equally far and a BVH prunes little.
-    radial = rng.normal(size=(n, 3))
-    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
-    cases = {"near surface": radial * rng.uniform(0.45, 0.55, size=(n, 1)),
-             "uniform in box": rng.uniform(-0.8, 0.8, size=(n, 3))}
-    for label, points in cases.items():
+    for label, points in query_points(rng, n).items():
         ours = best_of(lambda p=points: mesh.signed_distance(p))
         ref = best_of(lambda p=points: igl.signed_distance(p, V, F), 1)
         row(f"signed distance, {label}", n, ours, "libigl signed_distance", ref)

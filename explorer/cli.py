@@ -86,8 +86,8 @@ def _explore(args: argparse.Namespace) -> int:
 
             what = ", ".join(r.label for r in runs)
             return serve(rrd, args.web_port, args.grpc_port, workdir=workdir, what=what)
-    finally:
-        if workdir is not None and workdir.exists():
+    finally:  # the temporary recording and viewer log, whatever ended the command
+        if workdir is not None:
             import shutil
 
             shutil.rmtree(workdir, ignore_errors=True)

@@ -12,7 +12,7 @@ import numpy as np
 from cgdf.runlog import paths
 from cgdf.runlog.marker import gripper_strips, marker_polyline
 from cgdf.runlog.rerun_log import TIMELINE, log_object, region_colour
-from explorer.colours import EnergyScale, colour_name, status_colours, status_legend
+from explorer.colours import MODES, EnergyScale, colour_name, status_colours, status_legend
 from explorer.runs import Run, settings_table
 from explorer.stats import SHARES, RunStats
 
@@ -47,6 +47,10 @@ class Track:
             raise ValueError(f"--track: indices must be >= 0, got {text!r}")
         return track
 
+    def __str__(self) -> str:
+        """The form :meth:`parse` reads."""
+        return str(self.grasp) if self.region is None else f"{self.region}:{self.grasp}"
+
 
 @dataclass
 class RecordingOptions:
@@ -62,8 +66,8 @@ def build_recording(runs: list[Run], stats: list[RunStats], options: RecordingOp
     viewer); returns the stream, still open."""
     import rerun as rr
 
-    if options.colour not in ("status", "energy"):
-        raise ValueError(f"colour: expected 'status' or 'energy', got {options.colour!r}")
+    if options.colour not in MODES:
+        raise ValueError(f"colour: expected one of {MODES}, got {options.colour!r}")
     if options.marker_every < 1:
         raise ValueError(f"--marker-every must be >= 1, got {options.marker_every}")
     tracked = [_tracked(run, options.tracks) for run in runs]
@@ -278,9 +282,8 @@ def _tracked(run: Run, tracks: list[Track]) -> list[tuple[int, int]]:
         regions = range(n_regions) if t.region is None else [t.region]
         for r in regions:
             if r >= n_regions or t.grasp >= n_grasps:
-                raise ValueError(f"--track {t.region if t.region is not None else ''}"
-                                 f"{':' if t.region is not None else ''}{t.grasp}: run "
-                                 f"{run.label} has {n_regions} region(s) of {n_grasps} grasps")
+                raise ValueError(f"--track {t}: run {run.label} has {n_regions} region(s) of "
+                                 f"{n_grasps} grasps")
             out.append((r, t.grasp))
     return list(dict.fromkeys(out))
 

@@ -1,10 +1,9 @@
 """The web viewer of a recording, served by the rerun binary on loopback: started as a child,
-announced with the address that opens the recording (checked to answer first), and stopped
-with everything it left in its temporary folder on exit, Ctrl-C or SIGTERM."""
+announced with the address that opens the recording (checked to answer first), and stopped on
+exit, Ctrl-C or SIGTERM (the command then removes its temporary folder)."""
 
 from __future__ import annotations
 
-import shutil
 import signal
 import subprocess
 import sys
@@ -44,9 +43,8 @@ def rerun_binary() -> str:
 
 def serve(rrd: str | Path, web_port: int, grpc_port: int, *, workdir: Path, what: str = "",
           timeout: float = 60.0) -> int:
-    """Serves ``rrd`` (``what``: the runs it holds, for the message) until interrupted;
-    ``workdir`` (created by the caller for this run) is removed on the way out, whatever ends
-    the run."""
+    """Serves ``rrd`` (``what``: the runs it holds, for the message) until Ctrl-C or SIGTERM
+    (status 0), keeping the viewer's output in ``workdir`` (the caller's, who removes it)."""
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     proc, log = None, open(workdir / "viewer.log", "wb")
     try:
@@ -72,7 +70,6 @@ def serve(rrd: str | Path, web_port: int, grpc_port: int, *, workdir: Path, what
                 proc.wait()
         log.close()
         signal.signal(signal.SIGTERM, previous)
-        shutil.rmtree(workdir, ignore_errors=True)
 
 
 def make_workdir() -> Path:

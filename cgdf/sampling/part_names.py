@@ -27,7 +27,7 @@ so ``foot`` picks a monitor's ``foot`` before anything's legs."""
 
 _FILLER = {"the", "a", "an", "of", "its", "on", "at", "part", "parts", "region", "area",
            "grasp", "grab", "hold"}
-_OBJECTS = {"chair", "table", "stool", "bench", "shelf unit", "lamp", "guitar", "monitor", "vase",
+_OBJECTS = {"chair", "table", "stool", "bench", "shelf", "lamp", "guitar", "monitor", "vase",
             "mug", "bucket", "bike", "bicycle", "ladder", "stand", "object"}
 
 
@@ -60,7 +60,7 @@ def normalise(text: str, *, drop_objects: bool = False) -> tuple[str, ...]:
     text = re.sub(r"'s\b|s'\B", "", text.lower().replace("_", " ").replace("-", " "))
     words = [_singular(w) for w in re.findall(r"[a-z]+", text)]
     return tuple(w for w in words if w not in _FILLER
-                 and not (drop_objects and (w in _OBJECTS or f"{w} unit" in _OBJECTS)))
+                 and not (drop_objects and w in _OBJECTS))
 
 
 def meanings(phrase: str) -> set[str]:
