@@ -1,7 +1,8 @@
-"""The MuJoCo scene of the lift test: a free object made of convex parts and two free-floating
-parallel grippers, each a mocap target welded to a free base that carries two force-driven slide
-fingers. Gripper geometry comes from the kinematics core's boxes (:attr:`cgdf.kin.Gripper.parts`),
-the one definition behind collision checks, contact rays and markers.
+"""The MuJoCo scene of the lift test: a free object made of convex parts and K free-floating
+parallel grippers (one per arm), each a mocap target welded to a free base that carries two
+force-driven slide fingers. Gripper geometry comes from the kinematics core's boxes
+(:attr:`cgdf.kin.Gripper.parts`), the one definition behind collision checks, contact rays and
+markers.
 
 World frame = the object's mesh frame; gravity is along −z and starts switched off.
 """
@@ -80,17 +81,19 @@ def _gripper_xml(i: int, gripper: kin.Gripper, s: LiftConfig) -> tuple[str, str,
     return bodies, equality, actuators
 
 
-def scene_xml(parts: list[np.ndarray], settings: LiftConfig) -> str:
-    """MJCF of the object (convex ``parts``, each ``(n, 3)`` vertices in metres) and two
-    grippers."""
+def scene_xml(parts: list[np.ndarray], settings: LiftConfig, arms: int) -> str:
+    """MJCF of the object (convex ``parts``, each ``(n, 3)`` vertices in metres) and ``arms``
+    grippers, named ``g0`` … ``g{arms - 1}``."""
     if not parts:
         raise ValueError("parts: the object needs at least one convex part")
+    if arms < 1:
+        raise ValueError(f"arms: expected at least one gripper, got {arms}")
     gripper = kin.Gripper.named(settings.gripper)
     assets = "".join(f'<mesh name="part{j}" vertex="{_floats(p)}"/>' for j, p in enumerate(parts))
     geoms = "".join(
         f'<geom type="mesh" mesh="part{j}" density="{settings.density}" {_OBJECT_BITS} '
         f'friction="{settings.friction} 0.005 0.0001"/>' for j in range(len(parts)))
-    pieces = [_gripper_xml(i, gripper, settings) for i in range(2)]
+    pieces = [_gripper_xml(i, gripper, settings) for i in range(arms)]
     return (
         '<mujoco model="cgdf_lift">'
         f'<option timestep="{settings.timestep}" gravity="0 0 0" integrator="implicitfast" '

@@ -1,5 +1,5 @@
-"""A rerun trace of one lift episode: the object's convex parts and both grippers' boxes, posed
-on a ``sim_time`` timeline, for seeing why a pair dropped its object."""
+"""A rerun trace of one lift episode: the object's convex parts and every gripper's boxes, posed
+on a ``sim_time`` timeline, for seeing why an arm set dropped its object."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 
 from cgdf import kin
 from cgdf.outputs import StagedFile
-from cgdf.sim.lift import LiftEpisode, align_to_gripper, check_pairs
+from cgdf.sim.lift import LiftEpisode, align_to_gripper, check_sets
 from cgdf.sim.scene import FINGERS, LiftConfig
 
 TIMELINE = "sim_time"
@@ -22,17 +22,19 @@ def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return points, hull.simplices
 
 
-def trace_episode(parts: list[np.ndarray], pair: np.ndarray, path: str | os.PathLike, *,
+def trace_episode(parts: list[np.ndarray], arm_set: np.ndarray, path: str | os.PathLike, *,
                   source_gripper: str = "da2", settings: LiftConfig | None = None,
                   fps: float = 50.0) -> tuple[bool, float]:
-    """Simulates one pair ``(2, 4, 4)`` as :func:`cgdf.sim.simulate_pairs` does and saves the
-    episode to ``path`` (.rrd). Returns the episode's ``(held, drift)``."""
+    """Simulates one arm set ``(K, 4, 4)`` (K = 2: a pair) as :func:`cgdf.sim.simulate_sets`
+    does and saves the episode to ``path`` (.rrd), gripper ``i`` as ``gripper{i}``. Returns the
+    episode's ``(held, drift)``."""
     import rerun as rr
 
     settings = settings or LiftConfig()
-    pair = align_to_gripper(check_pairs(np.asarray(pair)[None]), source_gripper,
-                            settings.gripper)[0]
-    episode = LiftEpisode(parts, settings)
+    arm_set = align_to_gripper(check_sets(np.asarray(arm_set)[None]), source_gripper,
+                               settings.gripper)[0]
+    arms = len(arm_set)
+    episode = LiftEpisode(parts, settings, arms)
     staged = StagedFile(path, overwrite=True)  # the command checked the path; renamed at the end
     stream = rr.RecordingStream("cgdf-lift")
     stream.save(str(staged.partial))
@@ -43,7 +45,7 @@ def trace_episode(parts: list[np.ndarray], pair: np.ndarray, path: str | os.Path
     gripper = kin.Gripper.named(settings.gripper)
     fingers = {p.name: p for p in gripper.parts if p.name in FINGERS}
     fixed = [p for p in gripper.parts if p.name not in FINGERS]
-    for i in range(2):
+    for i in range(arms):
         stream.log(f"gripper{i}/hand", rr.Boxes3D(centers=[p.center for p in fixed],
                                                   half_sizes=[p.half_extents for p in fixed],
                                                   colors=[80, 120, 220]), static=True)
@@ -54,7 +56,8 @@ def trace_episode(parts: list[np.ndarray], pair: np.ndarray, path: str | os.Path
     every = max(1, int(round(1.0 / (fps * settings.timestep))))
     count = [0]
     model = episode.model
-    finger_bodies = {(i, name): model.body(f"g{i}_{name}").id for i in range(2) for name in FINGERS}
+    finger_bodies = {(i, name): model.body(f"g{i}_{name}").id
+                     for i in range(arms) for name in FINGERS}
 
     def on_step(t: float, ep: LiftEpisode) -> None:
         count[0] += 1
@@ -72,7 +75,7 @@ def trace_episode(parts: list[np.ndarray], pair: np.ndarray, path: str | os.Path
                 stream.log(f"gripper{i}/hand/{name}", rr.Transform3D(translation=local))
 
     try:
-        result = episode.run(pair, on_step=on_step)
+        result = episode.run(arm_set, on_step=on_step)
     finally:
         stream.flush()
         stream.disconnect()

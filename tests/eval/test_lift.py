@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from cgdf import kin
-from cgdf.sim import LiftConfig, convex_parts, simulate_pairs
+from cgdf.sim import LiftConfig, convex_parts, simulate_pairs, simulate_sets
 from cgdf.sim.lift import align_to_gripper
 from tests.eval.test_metrics import grasp_at
 
@@ -57,6 +57,35 @@ def test_a_pair_on_one_side_or_with_low_friction_drops_it(bar):
     shares = result.shares()
     assert shares["gsr"] == 0.5 and shares["gsr_pairs"] == 2
     assert shares["gsr_collision_free"] == 0.5  # the held pair started clear of the bar
+
+
+def from_end(x: float) -> np.ndarray:
+    """A DA² pose gripping the box at ``x`` from its nearer end (approach along -sign(x) x),
+    closing along y."""
+    return grasp_at((x, 0.0, 0.0), approach=(-np.sign(x), 0, 0), closing=(0, 1, 0))
+
+
+def test_three_grippers_on_three_faces_lift_a_box_and_three_over_one_face_do_not(box):
+    parts, mesh = box
+    faces = np.stack([from_end(-0.08), from_end(0.08), from_above(0.0)])
+    # Over the top face, grasp centers 3 cm above it: the fingertips close 1.5 cm over the box.
+    over_top = np.stack([grasp_at((x, 0.0, 0.08), (0, 0, -1), (0, 1, 0)) for x in (-0.08, 0, 0.08)])
+    last_holds = over_top.copy()  # the third gripper alone carries it
+    last_holds[2] = from_above(0.0)
+    pressed = faces.copy()  # the top hand 1 cm into the box: only the third gripper collides
+    pressed[2, 2, 3] -= 0.06
+    result = simulate_sets(parts, mesh, np.stack([faces, over_top, last_holds, pressed]))
+    assert result.held[:3].tolist() == [True, False, True]
+    assert result.drift[0] < 0.02 and result.drift[1] > 0.3  # held firmly; dropped
+    assert result.start_collision.tolist() == [False, False, False, True]
+    assert result.shares()["gsr_arms"] == 3 and result.shares()["gsr_pairs"] == 4
+    # One gripper is a set too: the top grasp alone lifts the 0.6 kg box.
+    alone = simulate_sets(parts, mesh, faces[None, 2:])
+    assert alone.held.tolist() == [True] and alone.shares()["gsr_arms"] == 1
+    with pytest.raises(ValueError, match=r"sets: expected \(N, K, 4, 4\) poses with K >= 1"):
+        simulate_sets(parts, mesh, faces[None, :0])
+    with pytest.raises(ValueError, match="sets: no arm sets to simulate"):
+        simulate_sets(parts, mesh, np.zeros((0, 3, 4, 4)))
 
 
 def test_a_diverging_episode_fails_instead_of_restarting(bar):
@@ -145,3 +174,4 @@ def test_a_lift_trace_reads_back_with_rerun(bar, tmp_path):
     assert held
     entities = {c.entity_path for c in RrdReader(str(path)).stream()}
     assert {"/object", "/object/part0", "/gripper0/hand", "/gripper1/hand/left_finger"} <= entities
+    assert not any(e.startswith("/gripper2") for e in entities)
