@@ -33,7 +33,8 @@ def register(sub) -> None:
     lift_arguments(run)
     run.add_argument("--trace", metavar="FILE.rrd",
                      help="also save a rerun trace of one lift episode (see --trace-pair)")
-    run.add_argument("--trace-pair", type=int, default=0, help="which sampled pair to trace")
+    run.add_argument("--trace-pair", type=int, default=0,
+                     help="which sampled arm set (pair) to trace")
     run.add_argument("--overwrite", action="store_true", help="replace an existing --trace file")
     run.add_argument("--json", action="store_true",
                      help="print JSON; several runs: {\"metrics\", \"differing\": {setting: "
@@ -59,7 +60,7 @@ def register(sub) -> None:
     table.add_argument("--n-grasps", type=int, default=d["n_grasps"], help="grasps per region")
     table.add_argument("--max-objects", type=int, default=None, help="first N objects per split")
     table.add_argument("--arms", type=int, default=d["regions"],
-                       help="target regions (arms) per object; FC scores K-arm sets")
+                       help="target regions (arms) per object; FC and GSR score K-arm sets")
     start_argument(table)
     schedule_arguments(table)
     _mu_argument(table)

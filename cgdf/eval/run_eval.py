@@ -1,9 +1,9 @@
 """``cgdf eval RUN.mcap|GRASPS.h5``: the paper's metrics of one sampling run (TG, FC, GSR, SE).
 
-FC is computed over the run's sampled arm sets (what the sampler produced, before any ranking):
-grasp ``i`` of every region together (K regions: K-arm sets, the 2K jaw contacts in one test),
-or, for an unconstrained run, grasp ``i`` with grasp ``i + G/2``; and over the ranked arm sets.
-GSR lifts the sampled pairs of regions 0 and 1 (the MuJoCo lift is two-armed).
+FC and GSR are computed over the run's sampled arm sets (what the sampler produced, before any
+ranking): grasp ``i`` of every region together (K regions: K-arm sets; FC tests the 2K jaw
+contacts in one test, GSR lifts with K grippers together), or, for an unconstrained run, grasp
+``i`` with grasp ``i + G/2``. FC is also computed over the ranked arm sets.
 """
 
 from __future__ import annotations
@@ -111,8 +111,9 @@ def sampled_sets(run: RunGrasps) -> np.ndarray:
 
 def sampled_pairs(run: RunGrasps) -> np.ndarray:
     """The run's arm pairs ``(N, 2, 4, 4)`` in sampling order (see the module docstring): regions
-    0 and 1 when there are two or more (a run with more regions is scored on its first two), or
-    the halves of the one grasp set (unconstrained, or a single region)."""
+    0 and 1 when there are two or more (a run with more regions is scored as the K-arm sets of
+    :func:`sampled_sets`), or the halves of the one grasp set (unconstrained, or a single
+    region)."""
     if run.object_from_grasp.shape[0] >= 2:
         return np.stack([run.object_from_grasp[0], run.object_from_grasp[1]], axis=1)
     half = run.object_from_grasp.shape[1] // 2
@@ -168,26 +169,28 @@ def _sim_parts(run: RunGrasps, what: str) -> list[np.ndarray]:
 
 
 def _gsr(run: RunGrasps, lift: "LiftConfig | None", workers: int, progress: bool) -> dict:
-    from cgdf.sim import LiftConfig, simulate_pairs
+    """The lift test over the run's sampled arm sets, K grippers per set (``gsr_arms``)."""
+    from cgdf.sim import LiftConfig, simulate_sets
 
     parts = _sim_parts(run, "GSR")
     lift = lift or LiftConfig()
-    result = simulate_pairs(parts, run.mesh, sampled_pairs(run), source_gripper=run.gripper,
-                            settings=lift, workers=workers, progress=progress)
+    result = simulate_sets(parts, run.mesh, sampled_sets(run), source_gripper=run.gripper,
+                           settings=lift, workers=workers, progress=progress)
     return {**result.shares(), "gsr_gripper": lift.gripper, "gsr_friction": lift.friction,
             "gsr_density": lift.density}
 
 
 def trace_pair(run: RunGrasps, index: int, path: str | os.PathLike,
                lift: "LiftConfig | None" = None) -> tuple[bool, float]:
-    """Simulates sampled pair ``index`` and saves the episode as a rerun trace at ``path``."""
+    """Simulates sampled arm set ``index`` (of :func:`sampled_sets`, as GSR lifts it) and saves
+    the episode as a rerun trace at ``path``."""
     from cgdf.sim.trace import trace_episode
 
     parts = _sim_parts(run, "a lift trace")
-    pairs = sampled_pairs(run)
-    if not 0 <= index < len(pairs):
-        raise ValueError(f"trace pair: expected 0..{len(pairs) - 1}, got {index}")
-    return trace_episode(parts, pairs[index], path, source_gripper=run.gripper, settings=lift)
+    sets = sampled_sets(run)
+    if not 0 <= index < len(sets):
+        raise ValueError(f"trace pair: expected 0..{len(sets) - 1}, got {index}")
+    return trace_episode(parts, sets[index], path, source_gripper=run.gripper, settings=lift)
 
 
 def _fc(run: RunGrasps, mu: float) -> dict:
@@ -221,7 +224,8 @@ def format_report(path: str, r: dict) -> str:
                          f"friction cone {r['sets_fc_cone']:.1%}")
     if "gsr" in r:
         drift = r["gsr_median_drift"]
-        lines.append(f"  GSR {r['gsr']:.1%} of {r['gsr_pairs']} pairs lifted in MuJoCo "
+        what = "pairs" if r["gsr_arms"] == 2 else f"{r['gsr_arms']}-arm sets"
+        lines.append(f"  GSR {r['gsr']:.1%} of {r['gsr_pairs']} {what} lifted in MuJoCo "
                      f"({r['gsr_collision_free']:.1%} from a collision-free start) "
                      f"({r['gsr_gripper']}, friction {r['gsr_friction']}, density "
                      f"{r['gsr_density']} kg/m³; {r['gsr_start_collision']:.1%} started in "

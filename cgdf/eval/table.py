@@ -1,9 +1,11 @@
 """``cgdf eval table``: the paper's protocol (Tables I and II) on a dataset's held-out splits.
 
-For every model and held-out object: a 1000-point cloud of the mesh and two random target regions
-(farthest-point seeds, 100 nearest points each, as the paper's experiments); unconstrained
-sampling (FC, GSR over pairs ``i, i + G/2``); part-guided sampling (TG, FC, GSR, SE); naive
-sampling on the region cloud alone (SE, the "w/o PD" ablation); and the SDF reconstruction's CD.
+For every model and held-out object: a 1000-point cloud of the mesh and K random target regions
+(``--arms``, two as in the paper's experiments; farthest-point seeds, 100 nearest points each);
+unconstrained sampling (FC, GSR over K-arm sets: grasp ``i`` of each of K blocks, with two arms
+the pairs ``i, i + G/2``); part-guided sampling (TG, FC, GSR, SE, over K-arm sets: grasp ``i`` of
+every region); naive sampling on the region cloud alone (SE, the "w/o PD" ablation); and the SDF
+reconstruction's CD.
 Per-object results are written as JSON as they finish, so an interrupted table resumes where it
 stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
 ``distributions.png``.
@@ -62,7 +64,7 @@ class TableConfig:
     """Grasps per region (unconstrained runs sample ``regions`` times as many, for as many
     arm sets)."""
     regions: int = 2
-    """Arms: target regions per object (``--arms``); FC scores K-arm sets, GSR the first two."""
+    """Arms: target regions per object (``--arms``); FC and GSR score K-arm sets."""
     region_size: int = 100
     cloud_points: int = 1000
     schedule: LangevinSchedule = LangevinSchedule()
@@ -234,7 +236,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         identity = [str(source.resolve()), stat.st_size, stat.st_mtime_ns]
         settings_key = json.dumps({**settings, "model": digest, "threshold": threshold,
                                    "object": identity}, sort_keys=True, default=str)
-        result = _cached(cache, settings_key)
+        result = _cached(cache, settings_key, config.regions)
         if result is None:
             result = object_metrics(model, threshold, source, config, seed=config.seed + i)
             cache.parent.mkdir(parents=True, exist_ok=True)
@@ -250,8 +252,10 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     return table
 
 
-def _cached(path: Path, settings_key: str) -> dict | None:
-    """A finished object's result, if it was computed with the same settings."""
+def _cached(path: Path, settings_key: str, arms: int) -> dict | None:
+    """A finished object's result, if it was computed with the same settings and its GSR lifted
+    ``arms``-arm sets (results from before GSR lifted K arms have no ``gsr_arms``: they lifted
+    two)."""
     if not path.is_file():
         return None
     try:
@@ -260,7 +264,11 @@ def _cached(path: Path, settings_key: str) -> dict | None:
         return None  # unreadable: recomputed and overwritten
     if not isinstance(doc, dict) or doc.get("settings") != settings_key:
         return None
-    return doc.get("result")
+    result = doc.get("result")
+    if not isinstance(result, dict) or any(
+            result.get(s, {}).get("gsr_arms", 2) != arms for s in ("unconstrained", "constrained")):
+        return None
+    return result
 
 
 def plot_distributions(table: Table, path: Path) -> None:

@@ -1,5 +1,5 @@
-"""K-arm sets are scored as K arms: every arm's jaw contacts in one force-closure test, and a
-run with three regions is evaluated over its three-arm sets."""
+"""K-arm sets are scored as K arms: every arm's jaw contacts in one force-closure test, K grippers
+lifting together in GSR, and a run with three regions is evaluated over its three-arm sets."""
 
 from __future__ import annotations
 
@@ -54,6 +54,30 @@ def test_a_three_region_run_is_scored_over_its_three_arm_sets(runs, capsys):
     assert "5 sampled 3-arm sets" in capsys.readouterr().out
 
 
+def test_a_three_region_run_is_lifted_with_three_grippers(runs, tmp_path, capsys):
+    from rerun.chunk import RrdReader
+
+    from cgdf.cli import main
+    from cgdf.eval.run_eval import format_report, load_run_grasps
+    from cgdf.sim import convex_parts, simulate_sets
+
+    trace = tmp_path / "lift.rrd"
+    assert main(["eval", str(runs["other"]), "--metrics", "gsr", "--json", "--workers", "1",
+                 "--trace", str(trace), "--trace-pair", "4"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    run = load_run_grasps(runs["other"])
+    expected = simulate_sets(convex_parts(run.mesh.vertices, run.mesh.faces), run.mesh,
+                             np.swapaxes(run.object_from_grasp, 0, 1), source_gripper=run.gripper)
+    assert report["gsr_arms"] == 3 and report["gsr_pairs"] == 5
+    assert report["gsr"] == expected.shares()["gsr"]
+    assert report["gsr_start_collision"] == expected.shares()["gsr_start_collision"]
+    assert report["trace"]["held"] == bool(expected.held[4])
+    entities = {c.entity_path for c in RrdReader(str(trace)).stream()}
+    assert {"/gripper0/hand", "/gripper2/hand", "/gripper2/hand/right_finger"} <= entities
+    assert "GSR" in (line := format_report("run", report).splitlines()[1])
+    assert "of 5 3-arm sets lifted" in line
+
+
 def test_the_table_with_three_arms_scores_three_arm_sets(fitted_chair, chair_only, tmp_path):
     from dataclasses import replace
 
@@ -67,4 +91,5 @@ def test_the_table_with_three_arms_scores_three_arm_sets(fitted_chair, chair_onl
         assert result[setting]["fc_arms"] == 3 and result[setting]["fc_pairs"] == 4
     constrained = result["constrained"]
     assert constrained["regions"] == 3 and len(constrained["tg_per_region"]) == 3
-    assert result["unconstrained"]["gsr_pairs"] == 4  # the lift takes the first two arms
+    for setting in ("constrained", "unconstrained"):  # the lift takes all three arms
+        assert result[setting]["gsr_arms"] == 3 and result[setting]["gsr_pairs"] == 4

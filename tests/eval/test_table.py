@@ -76,3 +76,16 @@ def test_objects_whose_mesh_fails_the_sign_audit_are_left_out_of_the_means():
     means = aggregate([result(0.2, True), result(0.9, False), result(0.4, True)])
     assert means["objects"] == 2 and means["untrusted_meshes"] == 1
     assert means["unconstrained/fc"] == pytest.approx(0.3)
+
+
+def test_a_cached_result_is_reused_only_if_its_lift_had_as_many_arms(tmp_path):
+    from cgdf.eval.table import _cached
+
+    path = tmp_path / "object.json"
+    lifted = {"constrained": {"gsr_arms": 3}, "unconstrained": {"gsr_arms": 3}}
+    before = {"constrained": {"gsr": 0.5}, "unconstrained": {"gsr": 0.5}}  # lifted two arms
+    path.write_text(json.dumps({"settings": "key", "result": lifted}))
+    assert _cached(path, "key", 3) == lifted
+    assert _cached(path, "key", 2) is None and _cached(path, "other key", 3) is None
+    path.write_text(json.dumps({"settings": "key", "result": before}))
+    assert _cached(path, "key", 2) == before and _cached(path, "key", 3) is None
