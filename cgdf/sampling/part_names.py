@@ -1,9 +1,11 @@
 """A target region by name: a prompt (``legs``, ``"the chair's legs"``, ``backrest``) matched to
-one of an object's part names without a language model. The prompt is normalised (case, ``_``
-and ``-``, possessives, plurals, filler and object words dropped), then matched exactly, then
-through a small synonym table, then by string similarity; a prompt that matches none or several
-parts is an error that lists the object's parts. A text-to-segment model (PartSLIP-style) would
-hand its regions over as point indices instead (a region file's ``indices``)."""
+one of an object's part names without a language model. A prompt that spells a part's name
+(``_``, ``-`` and spaces alike: ``part 3`` for ``part_3``, ``Leg.001``) names it; otherwise it
+is normalised (case, ``_`` and ``-``, possessives, plurals, filler and object words dropped), then
+matched exactly, then through a small synonym table, then by string similarity; a prompt that
+matches none or several parts is an error that lists the object's parts. A text-to-segment model
+(PartSLIP-style) would hand its regions over as point indices instead (a region file's
+``indices``)."""
 
 from __future__ import annotations
 
@@ -42,6 +44,9 @@ def match_part(prompt: str, part_names: tuple[str, ...] | list[str]) -> str:
         raise PartNameError(f"region {prompt!r}: the object has no part labels (procedural "
                             f"objects and dataset .h5 files carry them); use --regions or "
                             f"--region-file")
+    named = [p for p in parts if _spelling(p) == _spelling(prompt)]
+    if len(named) == 1:
+        return named[0]
     words = normalise(prompt, drop_objects=True) or normalise(prompt)
     if not words:
         raise PartNameError(f"region {prompt!r}: names no part; the object has {parts}")
@@ -68,6 +73,12 @@ def meanings(phrase: str) -> set[str]:
     saddle), or the phrase itself."""
     heads = {h for h, others in SYNONYMS.items() if phrase == h or phrase in others}
     return heads or {phrase}
+
+
+def _spelling(name: str) -> str:
+    """A name with each run of ``_``, ``-`` and spaces as one space. Names that differ only in
+    digits (``part_0``, ``part_3``) are told apart this way: normalising drops digits."""
+    return " ".join(re.split(r"[\s_-]+", name)).strip()
 
 
 def _singular(word: str) -> str:

@@ -23,6 +23,7 @@ CHAIR = ("seat", "legs", "back", "arms")
     ("seat", ("frame", "fork", "saddle", "handlebar"), "saddle"),
     ("shelf", ("sides", "shelves", "back"), "shelves"), ("the steps", ("rails", "rungs"), "rungs"),
     ("lamp shade", ("base", "shade", "pole"), "shade"),
+    ("part 3", ("part_0", "part_3"), "part_3"), ("Leg.002", ("Leg.001", "Leg.002"), "Leg.002"),
 ])
 def test_prompts_name_parts(prompt, parts, part):
     assert match_part(prompt, parts) == part
