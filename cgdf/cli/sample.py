@@ -38,7 +38,10 @@ def register(sub) -> None:
     sample.add_argument("--spawn", action="store_true", help="also stream to a rerun viewer")
     sample.set_defaults(func=_sample)
     parts = add_command(sub, "parts", "the part names of an input, for `cgdf sample --region`")
-    parts.add_argument("input", metavar="MESH", help="procedural object's or dataset .h5 file")
+    parts.add_argument("input", metavar="MESH",
+                       help="dataset .h5 file, or a mesh file that names parts: OBJ g/o groups, "
+                            "GLB/GLTF nodes, a PLY face property (part_id, part, label or "
+                            "segment)")
     parts.set_defaults(func=_parts)
     demo = add_command(sub, "demo", "the main job: two arms on a procedural chair with the "
                                     "shipped model")
@@ -109,11 +112,12 @@ def _parts(args: argparse.Namespace) -> int:
     import numpy as np
 
     from cgdf.sampling.inputs import load_input
+    from cgdf.sampling.part_names import LABELLED_INPUTS
 
     inp = load_input(args.input)
     if not inp.part_names:
-        print(f"{inp.name}: no part labels (procedural objects and dataset .h5 files carry "
-              "them); regions by --regions, --region-file or --unconstrained")
+        print(f"{inp.name}: no part labels ({LABELLED_INPUTS}); regions by --regions, "
+              "--region-file or --unconstrained")
         return 0
     counts = np.bincount(inp.point_parts, minlength=len(inp.part_names))
     print(f"{inp.name}: {len(inp.part_names)} parts (cloud points of {len(inp.cloud)})")

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from cgdf import kin
+from cgdf.objects.mesh_parts import read_mesh_parts
 from cgdf.objects.surface import sample_surface
 
 CLOUD_POINTS = 1000
@@ -27,7 +28,8 @@ class SampleInput:
     name: str
     cloud: np.ndarray  # (N, 3)
     point_parts: np.ndarray | None
-    """Part index of each cloud point (procedural objects and our grasp files)."""
+    """Part index of each cloud point (procedural objects, our grasp files, and mesh files that
+    name parts: :mod:`cgdf.objects.mesh_parts`)."""
     part_names: tuple[str, ...]
     vertices: np.ndarray | None
     faces: np.ndarray | None
@@ -75,7 +77,9 @@ def from_object(obj, seed: int = 0, n_points: int = CLOUD_POINTS) -> SampleInput
 
 def load_input(path: str | os.PathLike, seed: int = 0, n_points: int = CLOUD_POINTS) -> SampleInput:
     """Reads a mesh (OBJ/STL/PLY/GLB), a grasp file (.h5) or a point cloud (.npy, or a PLY with
-    points only).
+    points only). Cloud points take the part of the face they lie on where the input has parts
+    (a grasp file; an OBJ, GLB/GLTF or PLY file that names them, see
+    :mod:`cgdf.objects.mesh_parts`).
 
     Raises:
         FileNotFoundError: no such file.
@@ -102,15 +106,30 @@ def load_input(path: str | os.PathLike, seed: int = 0, n_points: int = CLOUD_POI
         raise ValueError(f"{path}: not a readable mesh or point cloud ({exc})") from exc
     if isinstance(loaded, trimesh.PointCloud):
         return _cloud_input(path, np.asarray(loaded.vertices), seed, n_points)
+    parts = read_mesh_parts(path, loaded)
+    if parts is None:
+        vertices, faces = _triangles(path, loaded)
+        part_ids, part_names = None, ()
+    else:
+        vertices, faces, part_ids, part_names = (parts.vertices, parts.faces, parts.part_ids,
+                                                 parts.part_names)
+    if len(faces) == 0:
+        raise ValueError(f"{path}: holds no triangles")
+    if not np.isfinite(vertices).all():
+        raise ValueError(f"{path}: non-finite vertex coordinates")
+    cloud, face = sample_surface(vertices, faces, n_points, np.random.default_rng(seed))
+    return SampleInput(path.stem, cloud, None if part_ids is None else part_ids[face],
+                       part_names, vertices, faces)
+
+
+def _triangles(path: Path, loaded) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices and faces of a file trimesh loaded, scenes flattened."""
+    import trimesh
+
     mesh = loaded.to_geometry() if isinstance(loaded, trimesh.Scene) else loaded
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"{path}: holds no triangles")
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    faces = np.asarray(mesh.faces, dtype=np.int64)
-    if not np.isfinite(vertices).all():
-        raise ValueError(f"{path}: non-finite vertex coordinates")
-    cloud, _ = sample_surface(vertices, faces, n_points, np.random.default_rng(seed))
-    return SampleInput(path.stem, cloud, None, (), vertices, faces)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
 def _cloud_input(path: Path, points: np.ndarray, seed: int, n_points: int) -> SampleInput:

@@ -33,6 +33,12 @@ _OBJECTS = {"chair", "table", "stool", "bench", "shelf", "lamp", "guitar", "moni
             "mug", "bucket", "bike", "bicycle", "ladder", "stand", "object"}
 
 
+LABELLED_INPUTS = ("procedural objects, dataset .h5 files, and OBJ/GLB/GLTF/PLY files that name "
+                   "two or more parts (OBJ g/o groups, GLB/GLTF nodes, a PLY face label) carry "
+                   "them")
+"""Which inputs have part labels, for messages about one that has none."""
+
+
 class PartNameError(ValueError):
     """A prompt that names none of an object's parts, or several."""
 
@@ -41,9 +47,8 @@ def match_part(prompt: str, part_names: tuple[str, ...] | list[str]) -> str:
     """The one part of ``part_names`` that ``prompt`` names."""
     parts = list(part_names)
     if not parts:
-        raise PartNameError(f"region {prompt!r}: the object has no part labels (procedural "
-                            f"objects and dataset .h5 files carry them); use --regions or "
-                            f"--region-file")
+        raise PartNameError(f"region {prompt!r}: the object has no part labels "
+                            f"({LABELLED_INPUTS}); use --regions or --region-file")
     named = [p for p in parts if _spelling(p) == _spelling(prompt)]
     if len(named) == 1:
         return named[0]

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cgdf.sampling.part_names import LABELLED_INPUTS
+
 KINDS = ("indices", "box", "sphere", "part", "random")
 
 
@@ -104,8 +106,8 @@ def select(spec: RegionSpec, cloud: np.ndarray, *, point_parts: np.ndarray | Non
         return _nonempty(spec, idx, cloud, f"sphere at {spec.center} radius {spec.radius}")
     if spec.kind == "part":
         if point_parts is None or not part_names:
-            raise RegionError(f"{spec.label}: the object has no part labels (only procedural "
-                              "objects and our dataset files carry them)")
+            raise RegionError(f"{spec.label}: the object has no part labels "
+                              f"({LABELLED_INPUTS})")
         if spec.part not in part_names:
             raise RegionError(f"{spec.label}: no part {spec.part!r}; the object has "
                               f"{list(part_names)}")
