@@ -1,6 +1,7 @@
 """Sampling benchmarks: 300 part-guided grasps on a procedural chair with the shipped small model,
-with and without the full per-step log, and the same workload on the paper-size architecture
-(random weights, our code) as the reference.
+with and without the full per-step log, with the grasp evaluator guiding the fit steps and
+ranking the arm sets, and the same workload on the paper-size architecture (random weights, our
+code) as the reference.
 
 Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT] [--no-paper]``.
 Goals on the 2-core machine: <= 15 s for 300 grasps with logging, logging overhead <= 10 %.
@@ -21,17 +22,21 @@ from cgdf.model import GraspEnergyModel, preset
 from cgdf.objects import make_procedural
 from cgdf.runlog.mcap_log import McapRunLog
 from cgdf.sampling.inputs import from_object
-from cgdf.checkpoints import DEFAULT_MODEL
+from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
+from cgdf.evaluator import load_evaluator
 from cgdf.sampling.regions import random_regions
 from cgdf.sampling.run import run
 from cgdf.sampling.sampler import SamplerConfig
 
 
-def timed(model, inp, regions, n, log_path: Path | None) -> tuple[float, int]:
-    sink = McapRunLog(log_path) if log_path else None
+def timed(model, inp, regions, n, log_path: Path | None, evaluator=None,
+          weight: float = 0.0) -> tuple[float, int]:
+    sink = McapRunLog(log_path, overwrite=True) if log_path else None
     t = time.perf_counter()
-    run(model, inp.cloud, regions, SamplerConfig(n_grasps=n, guidance="part"), threshold=0.0,
-        sink=sink, mesh=inp.mesh(), mesh_arrays=(inp.vertices, inp.faces) if log_path else None)
+    config = SamplerConfig(n_grasps=n, guidance="part", evaluator_weight=weight)
+    run(model, inp.cloud, regions, config, threshold=0.0, sink=sink, mesh=inp.mesh(),
+        mesh_arrays=(inp.vertices, inp.faces) if log_path else None, evaluator=evaluator,
+        rank_by="evaluator" if evaluator is not None else "energy")
     if sink is not None:
         sink.close()
     seconds = time.perf_counter() - t
@@ -43,6 +48,9 @@ def main() -> None:
     parser.add_argument("--model", default=str(DEFAULT_MODEL))
     parser.add_argument("--n-grasps", type=int, default=300, help="grasps in all (two regions)")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved runs per variant")
+    parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
+    parser.add_argument("--evaluator-guidance", type=float, default=1.0,
+                        help="λ of the evaluator variant")
     parser.add_argument("--no-paper", action="store_true",
                         help="skip the paper-size reference (about 6 minutes)")
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
@@ -53,18 +61,26 @@ def main() -> None:
     per_region = args.n_grasps // 2
     with tempfile.TemporaryDirectory() as tmp:
         timed(model, inp, regions, 8, None)  # warm-up
+        evaluator, _ = load_evaluator(args.evaluator)
+        log = Path(tmp) / "run.mcap"
         # Interleaved repeats, medians: single runs on this machine vary by up to 20 %.
         runs = [(timed(model, inp, regions, per_region, None)[0],
-                 timed(model, inp, regions, per_region, Path(tmp) / "run.mcap"))
+                 timed(model, inp, regions, per_region, log),
+                 timed(model, inp, regions, per_region, log, evaluator,
+                       args.evaluator_guidance)[0])
                 for _ in range(args.repeats)]
         bare = float(np.median([b for b, _ in runs]))
-        logged = float(np.median([t for _, (t, _) in runs]))
+        logged = float(np.median([t for _, (t, _), _ in runs]))
+        judged = float(np.median([t for _, _, t in runs]))
         size = runs[-1][1][1]
         print(f"1. {args.n_grasps} part-guided grasps, 2 regions, 120 steps x 2 updates "
               f"(small model, {Path(args.model).name}; median of {args.repeats})")
         print(f"  without log {bare:6.2f} s   with MCAP log {logged:6.2f} s "
               f"({size / 2**20:.1f} MB)   "
               f"overhead {100 * (logged / bare - 1):+5.1f} %   goal 15 s -> {15 / logged:.1f}x")
+        print(f"  with the log, evaluator guidance (λ {args.evaluator_guidance}) and ranking "
+              f"{judged:6.2f} s   {judged / logged:.2f}x the logged run   "
+              f"goal 15 s -> {15 / judged:.1f}x")
         if args.no_paper:
             return
         torch.manual_seed(0)

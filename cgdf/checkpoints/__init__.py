@@ -24,3 +24,6 @@ DEFAULT_MODEL = shipped("cgdf_small.pt")
 """The small CGDF model: the default of ``cgdf sample`` and ``cgdf demo``."""
 BASELINE_MODEL = shipped("se3diff_small.pt")
 """The small SE3Diff baseline (one global shape latent)."""
+DEFAULT_EVALUATOR = shipped("evaluator_small.pt")
+"""The small grasp evaluator, trained on the small CGDF model's own samples: the default of
+``--rank evaluator``, ``--evaluator-guidance`` and ``cgdf eval table``'s pipeline row."""

@@ -8,7 +8,7 @@ import argparse
 import sys
 
 import cgdf
-from cgdf.cli import dataset, evaluate, geometry, sample, train
+from cgdf.cli import dataset, evaluate, evaluator, geometry, sample, train
 from cgdf.commandline import HelpFormatter, dispatch
 
 
@@ -18,7 +18,7 @@ def make_parser() -> argparse.ArgumentParser:
         description="Constrained dual-arm grasp generation with SE(3) grasp diffusion fields.")
     parser.add_argument("--version", action="version", version=f"cgdf {cgdf.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module in (sample, evaluate, train, dataset, geometry):
+    for module in (sample, evaluate, train, evaluator, dataset, geometry):
         module.register(sub)
     return parser
 

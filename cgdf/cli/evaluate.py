@@ -61,6 +61,13 @@ def register(sub) -> None:
     table.add_argument("--max-objects", type=int, default=None, help="first N objects per split")
     table.add_argument("--arms", type=int, default=d["regions"],
                        help="target regions (arms) per object; FC and GSR score K-arm sets")
+    table.add_argument("--evaluator", type=Path, default=None, metavar="CKPT",
+                       help="grasp evaluator of the pipeline rows (default: the shipped one)")
+    table.add_argument("--no-evaluator", action="store_true",
+                       help="no evaluator: leave out its pipeline row")
+    table.add_argument("--evaluator-guidance", type=float, default=d["evaluator_weight"],
+                       metavar="LAMBDA",
+                       help="guide the constrained runs' fit steps by the evaluator (0: off)")
     start_argument(table)
     schedule_arguments(table)
     _mu_argument(table)
@@ -134,11 +141,17 @@ def _eval_table(args: argparse.Namespace) -> int:
     if args.arms < 2:
         raise ValueError(f"--arms must be >= 2 (arm sets), got {args.arms}")
     config = TableConfig(n_grasps=args.n_grasps, schedule=schedule_from(args), start=args.start,
-                         mu=args.mu, regions=args.arms,
+                         mu=args.mu, regions=args.arms, evaluator_weight=args.evaluator_guidance,
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
+    if args.no_evaluator and args.evaluator is not None:
+        raise ValueError("--evaluator and --no-evaluator: choose one")
+    from cgdf.checkpoints import DEFAULT_EVALUATOR
+
+    evaluator = None if args.no_evaluator else args.evaluator or DEFAULT_EVALUATOR
     table = run_table(args.models, args.data, args.out,
                       splits=tuple(args.splits or ("test", "test_category")), config=config,
-                      max_objects=args.max_objects, progress=not args.no_progress)
+                      max_objects=args.max_objects, progress=not args.no_progress,
+                      evaluator=evaluator)
     print(table.markdown())
     print(f"{Path(args.out)}/table.md, table.json, distributions.png")
     return 0

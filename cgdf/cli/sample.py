@@ -64,7 +64,14 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
                    help="drop grasps the exact mesh says collide before assembling arm sets")
     p.add_argument("--rank", default=d["rank"].replace("_", "-"),
                    choices=[r.replace("_", "-") for r in RANKINGS],
-                   help="rank arm sets by summed energy or by force closure of their contacts")
+                   help="rank arm sets by summed energy, by the force closure of their contacts "
+                        "(needs a mesh) or by the grasp evaluator (the cloud alone)")
+    p.add_argument("--evaluator", type=Path, default=None, metavar="CKPT",
+                   help="grasp evaluator for --rank evaluator and --evaluator-guidance "
+                        "(default: the shipped one)")
+    p.add_argument("--evaluator-guidance", type=float, default=d["evaluator_weight"],
+                   metavar="LAMBDA", help="add LAMBDA x the evaluator's -log P(success) to the "
+                                          "energy in the fit steps (0: off)")
     p.add_argument("--overwrite", action="store_true",
                    help="replace existing outputs (the run log, its .h5, --rerun); else refused")
     p.add_argument("--marker-every", type=int, default=d["marker_every"],
@@ -80,6 +87,7 @@ def _job(args: argparse.Namespace, out: Path, regions: RegionRequest, *, rerun: 
     return SampleJob(out=out, model=args.model, n_grasps=args.n_grasps, guidance=args.guidance,
                      regions=regions, threshold=args.threshold,
                      reject_collisions=reject_collisions, rank=args.rank.replace("-", "_"),
+                     evaluator=args.evaluator, evaluator_weight=args.evaluator_guidance,
                      schedule=schedule_from(args), start=args.start,
                      marker_every=args.marker_every,
                      rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress,
@@ -162,6 +170,8 @@ def print_summary(job: SampleJob, s: RunSummary, has_mesh: bool) -> None:
     if s.sets:
         closed = ("" if s.sets_force_closed is None
                   else f"; {s.sets_force_closed:.0%} force-closed")
+        if s.best_set_success is not None:
+            closed += f"; the evaluator gives the best {s.best_set_success:.0%} success"
         print(f"  {s.sets} arm sets{closed}; best: grasps {s.best_set} "
               f"energy {s.best_set_energy:.2f}")
     else:

@@ -203,7 +203,7 @@ _parent: int | None = None
 """In a worker process: the pid of the process that started the pool."""
 
 
-def _worker_init(threads: int, parent: int) -> None:
+def init_worker(threads: int, parent: int) -> None:
     # Set before the Rust core's thread pool starts, so W workers share the cores.
     os.environ["RAYON_NUM_THREADS"] = str(threads)
     global _parent
@@ -366,7 +366,7 @@ def _run(todo: list[ObjectSpec], out: str, config: LabelConfig, workers: int):
     # No fork of a process holding thread pools; and under spawn the workers are children of
     # this process (and of this thread: submit starts them), which die_with_parent relies on.
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context, initializer=_worker_init,
+    with ProcessPoolExecutor(workers, mp_context=context, initializer=init_worker,
                              initargs=(threads, os.getpid())) as pool:
         futures = {pool.submit(_make_one_in_worker, spec, out, config): spec for spec in todo}
         for future in as_completed(futures):

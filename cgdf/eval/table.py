@@ -6,6 +6,11 @@ unconstrained sampling (FC, GSR over K-arm sets: grasp ``i`` of each of K blocks
 the pairs ``i, i + G/2``); part-guided sampling (TG, FC, GSR, SE, over K-arm sets: grasp ``i`` of
 every region); naive sampling on the region cloud alone (SE, the "w/o PD" ablation); and the SDF
 reconstruction's CD.
+
+Beside the paper's protocol (raw samples, every sampled set) the pipeline's: the part-guided run's
+kept grasps assembled into the ten best arm sets (grippers apart, not intersecting), ranked by
+summed energy, by the grasp evaluator from the cloud alone, or by exact checks on the mesh, and
+the share of those sets in force closure (mean over objects, and the worst object).
 Per-object results are written as JSON as they finish, so an interrupted table resumes where it
 stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
 ``distributions.png``.
@@ -21,12 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from cgdf import kin
+from cgdf.checkpoints import DEFAULT_EVALUATOR
 from cgdf.data.grasp_file import read_grasp_file
 from cgdf.objects.surface import sample_surface
 from cgdf.data.make import split_names
 from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.eval.metrics import sample_efficiency
 from cgdf.eval.run_eval import RunGrasps, evaluate
+from cgdf.grasp import arm_set_force_closure, assemble
 from cgdf.progress import track
 from cgdf.sampling.regions import random_regions
 from cgdf.sim.scene import LiftConfig
@@ -52,6 +59,11 @@ ROWS = [  # (setting, metric, what it is)
     ("constrained", "gsr", "GSR % (MuJoCo lift)"),
     ("constrained", "gsr_collision_free", "GSR % held from a collision-free start"),
     ("constrained", "tg", "TG % (center within 6 cm of the region)"),
+    ("pipeline_energy", "fc", "FC % of the top 10 arm sets by energy"),
+    ("pipeline_evaluator", "fc", "FC % of the top 10 arm sets by the evaluator (cloud only)"),
+    ("pipeline_evaluator", "fc_worst", "… on the worst object"),
+    ("pipeline_exact", "fc", "FC % of the top 10 arm sets by exact checks (mesh)"),
+    ("pipeline_exact", "fc_worst", "… on the worst object"),
     ("constrained", "se", "SE % part-guided (kept by δ)"),
     ("naive", "se", "SE % naive, w/o PD (kept by δ)"),
     ("reconstruction", "cd", "CD ×10⁴ (m², mean squared; lower is better)¹"),
@@ -74,11 +86,16 @@ class TableConfig:
     lift: LiftConfig = field(default_factory=LiftConfig)
     workers: int = 1
     seed: int = 0
+    evaluator_weight: float = 0.0
+    """λ of the evaluator's guidance in the constrained runs' fit steps (0: none)."""
+    top_sets: int = 10
+    """Arm sets per object the pipeline rows score."""
 
 
 def object_metrics(model, threshold: float, path: str | os.PathLike, config: TableConfig,
-                   seed: int) -> dict:
-    """One object's numbers for one model (the protocol in the module docstring)."""
+                   seed: int, evaluator=None) -> dict:
+    """One object's numbers for one model (the protocol in the module docstring); the
+    evaluator's pipeline row needs ``evaluator``, as does ``config.evaluator_weight``."""
     from cgdf.eval.reconstruction import NoSurfaceError, reconstruction_cd
     from cgdf.sampling.sampler import SamplerConfig, sample
 
@@ -92,11 +109,15 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     regions = random_regions(cloud, config.regions, config.region_size, rng)
     gripper = model.config.gripper
 
+    samples = {}
+
     def run(guidance: str, n: int):
+        weight = config.evaluator_weight if guidance == "part" else 0.0
         cfg = SamplerConfig(n_grasps=n, guidance=guidance, schedule=config.schedule, seed=seed,
-                            start=config.start)
-        result = sample(model, cloud, None if guidance == "none" else regions, cfg,
-                        threshold=threshold)
+                            start=config.start, evaluator_weight=weight)
+        result = samples[guidance] = sample(
+            model, cloud, None if guidance == "none" else regions, cfg, threshold=threshold,
+            evaluator=evaluator)
         poses, kept = result.object_from_grasp, result.kept
         if guidance == "none":  # K rows of n: grasp i of every row is a K-arm set
             poses = poses.reshape(config.regions, -1, 4, 4)
@@ -111,6 +132,7 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
                                      ("fc", "gsr", "se"), **kw),
            "constrained": evaluate(run("part", config.n_grasps), ("tg", "fc", "gsr", "se"), **kw),
            "naive": {"se": sample_efficiency(run("naive", config.n_grasps).kept)}}
+    out.update(pipeline_metrics(samples["part"], cloud, mesh, gripper, evaluator, config))
     try:
         out["reconstruction"] = {"cd": reconstruction_cd(model, v, faces, seed=seed)}
     except NoSurfaceError:  # the SDF never crosses zero: no surface to compare
@@ -118,9 +140,33 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     return out
 
 
+def pipeline_metrics(result, cloud: np.ndarray, mesh: kin.Mesh, gripper: str, evaluator,
+                     config: TableConfig) -> dict:
+    """The pipeline rows of one object: the top arm sets of a part-guided run's kept grasps by
+    each ranking, and the share of them in force closure (no valid set: 0, a failure)."""
+    from cgdf.evaluator import grasp_log_success, set_log_success
+
+    rankings = {"pipeline_energy": {}, "pipeline_exact": {"mesh": mesh}}
+    if evaluator is not None:
+        rankings["pipeline_evaluator"] = {
+            "cost": -grasp_log_success(evaluator, cloud, result.object_from_grasp),
+            "score_sets": lambda sets: set_log_success(evaluator, cloud, sets)}
+    out = {}
+    for name, how in rankings.items():
+        sets = assemble(result.object_from_grasp, result.e_full, result.kept, gripper=gripper,
+                        max_sets=config.top_sets, mu=config.mu, **how)
+        fc = 0.0
+        if sets:
+            poses = np.stack([s.object_from_grasp for s in sets])
+            fc = arm_set_force_closure(mesh, poses, gripper=gripper, mu=config.mu).shares()[
+                "fc_cone"]
+        out[name] = {"fc_cone": float(fc), "sets": len(sets)}
+    return out
+
+
 def _value(result: dict, setting: str, metric: str) -> float | None:
     r = result.get(setting, {})
-    if metric == "fc":
+    if metric in ("fc", "fc_worst"):
         return r.get("fc_cone")
     return r.get(metric)
 
@@ -141,7 +187,8 @@ def aggregate(per_object: list[dict]) -> dict:
     for setting, metric, _ in ROWS:
         values = [_value(r, setting, metric) for r in per_object]
         present = [v for v in values if v is not None]
-        out[f"{setting}/{metric}"] = float(np.mean(present)) if present else None
+        reduce = np.min if metric.endswith("_worst") else np.mean
+        out[f"{setting}/{metric}"] = float(reduce(present)) if present else None
     out["reconstruction/no_surface"] = sum(_value(r, "reconstruction", "cd") is None
                                            for r in per_object)
     return out
@@ -199,10 +246,18 @@ class Table:
 def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str | os.PathLike,
               *, splits: tuple[str, ...] = ("test", "test_category"),
               config: TableConfig = TableConfig(),
-              max_objects: int | None = None, progress: bool = True) -> Table:
+              max_objects: int | None = None, progress: bool = True,
+              evaluator: str | os.PathLike | None = DEFAULT_EVALUATOR) -> Table:
     """Runs (or resumes) the protocol and writes ``table.md``, ``table.json`` and
-    ``distributions.png`` under ``out``."""
+    ``distributions.png`` under ``out``. ``evaluator`` (a checkpoint; ``None``: no evaluator
+    row, and no guidance) ranks the pipeline's arm sets and guides if the config says so."""
+    from cgdf.evaluator import load_evaluator
     from cgdf.model.checkpoint import load_model, model_hash
+
+    if evaluator is None and config.evaluator_weight > 0:
+        raise ValueError("evaluator guidance needs an evaluator")
+    judge = None if evaluator is None else load_evaluator(evaluator)[0]
+    judge_hash = None if evaluator is None else model_hash(evaluator)
 
     if max_objects is not None and max_objects < 1:
         raise ValueError(f"max_objects: expected at least 1, got {max_objects}")
@@ -235,10 +290,12 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         stat = source.stat()
         identity = [str(source.resolve()), stat.st_size, stat.st_mtime_ns]
         settings_key = json.dumps({**settings, "model": digest, "threshold": threshold,
-                                   "object": identity}, sort_keys=True, default=str)
+                                   "object": identity, "evaluator": judge_hash},
+                                  sort_keys=True, default=str)
         result = _cached(cache, settings_key, config.regions)
         if result is None:
-            result = object_metrics(model, threshold, source, config, seed=config.seed + i)
+            result = object_metrics(model, threshold, source, config, seed=config.seed + i,
+                                    evaluator=judge)
             cache.parent.mkdir(parents=True, exist_ok=True)
             tmp = cache.with_suffix(".tmp")
             tmp.write_text(json.dumps({"settings": settings_key, "result": result}))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -27,37 +28,50 @@ class ArmSet:
     whose jaws miss the object is not closed)."""
     fc_epsilon: float | None = None
     """Its Ferrari–Canny ε (a non-positive margin when not closed, -inf when the jaws miss)."""
+    score: float | None = None
+    """What ``score_sets`` gave it (when ranked by a scorer such as the grasp evaluator)."""
 
 
 def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = None, *,
              gripper: str = "da2", min_distance: float = 0.05, candidates: int = 40,
              max_sets: int = 10, mesh: kin.Mesh | None = None,
-             mu: float = kin.FRICTION_MU) -> list[ArmSet]:
+             mu: float = kin.FRICTION_MU, cost: np.ndarray | None = None,
+             score_sets: Callable[[np.ndarray], np.ndarray] | None = None) -> list[ArmSet]:
     """Best arm sets from per-region grasps ``poses (K, G, 4, 4)`` with energies ``(K, G)``.
 
     Only ``usable`` grasps (e.g. kept by the threshold, collision-free) take part; from each
-    region the ``candidates`` lowest-energy ones are combined. A set is valid when no two of
-    its grippers intersect and their grasp centers are at least ``min_distance`` apart. With a
-    ``mesh``, valid sets are ranked by the friction-cone ε of their jaw contacts (sets whose jaws
-    miss count as failures), energy breaking ties; otherwise by energy alone. A single region
-    gives one-arm sets.
+    region the ``candidates`` of lowest ``cost`` (``(K, G)``, lower is better; the energy by
+    default) are combined, and valid sets are ordered by their summed cost. A set is valid when
+    no two of its grippers intersect and their grasp centers are at least ``min_distance``
+    apart. A shortlist of the best can then be re-ranked: with a ``mesh``, by the friction-cone
+    ε of their jaw contacts (sets whose jaws miss count as failures); with ``score_sets``
+    (poses ``(S, K, 4, 4)`` → scores ``(S,)``, higher is better), by its scores; the summed cost
+    breaks ties. A single region gives one-arm sets.
     """
+    if mesh is not None and score_sets is not None:
+        raise ValueError("arm sets are re-ranked by the mesh's force closure or by a scorer, "
+                         "not both")
     poses = np.asarray(poses, dtype=np.float64)
     energy = np.asarray(energy, dtype=np.float64)
     k_arms, g = energy.shape
     usable = np.ones_like(energy, dtype=bool) if usable is None else np.asarray(usable, bool)
+    cost = energy if cost is None else np.asarray(cost, dtype=np.float64)
+    if cost.shape != energy.shape:
+        raise ValueError(f"cost: expected shape {energy.shape} (the energies'), got {cost.shape}")
     per_region = min(candidates, max(1, int(MAX_COMBINATIONS ** (1 / k_arms))))
     picks = []
     for r in range(k_arms):
-        idx = np.flatnonzero(usable[r] & np.isfinite(energy[r]))
-        picks.append(idx[np.argsort(energy[r, idx], kind="stable")][:per_region])
+        idx = np.flatnonzero(usable[r] & np.isfinite(energy[r]) & np.isfinite(cost[r]))
+        picks.append(idx[np.argsort(cost[r, idx], kind="stable")][:per_region])
     if any(len(p) == 0 for p in picks):
         return []
     hand = kin.Gripper.named(gripper)
     total = np.zeros([len(p) for p in picks])
+    total_energy = np.zeros(total.shape)
     valid = np.ones(total.shape, dtype=bool)
     for r, p in enumerate(picks):
-        total += _along(energy[r, p], r, k_arms)
+        total += _along(cost[r, p], r, k_arms)
+        total_energy += _along(energy[r, p], r, k_arms)
     centers = [grasp_centers(poses[r, p], gripper) for r, p in enumerate(picks)]
     for a, b in itertools.combinations(range(k_arms), 2):
         ia, ib = np.meshgrid(np.arange(len(picks[a])), np.arange(len(picks[b])), indexing="ij")
@@ -72,16 +86,28 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     if len(flat) == 0:
         return []
     order = flat[np.argsort(total.ravel()[flat], kind="stable")]
-    shortlist = order[: max_sets * (20 if mesh is not None else 1)]
+    reranked = mesh is not None or score_sets is not None
+    shortlist = order[: max_sets * (20 if reranked else 1)]
     sets = []
     for f in shortlist:
         local = np.unravel_index(f, total.shape)
         chosen = tuple(int(picks[r][i]) for r, i in enumerate(local))
         sets.append(ArmSet(chosen, np.stack([poses[r, i] for r, i in enumerate(chosen)]),
-                           float(total[local])))
+                           float(total_energy[local])))
     if mesh is not None:
         _rank_by_force_closure(sets, hand, mesh, mu)
+    elif score_sets is not None:
+        _rank_by_score(sets, score_sets)
     return sets[:max_sets]
+
+
+def _rank_by_score(sets: list[ArmSet], score_sets: Callable[[np.ndarray], np.ndarray]) -> None:
+    scores = np.asarray(score_sets(np.stack([s.object_from_grasp for s in sets])), np.float64)
+    if scores.shape != (len(sets),):
+        raise ValueError(f"score_sets: expected {len(sets)} scores, got shape {scores.shape}")
+    for s, v in zip(sets, scores):
+        s.score = float(v)
+    sets.sort(key=lambda s: -s.score if np.isfinite(s.score) else np.inf)
 
 
 def _along(values: np.ndarray, axis: int, ndim: int) -> np.ndarray:

@@ -15,6 +15,8 @@ from cgdf.model.config import ModelConfig
 from cgdf.model.energy import GraspEnergyModel
 
 FORMAT = "cgdf-checkpoint-1"
+KINDS = {FORMAT: "CGDF checkpoint", "cgdf-evaluator-1": "grasp evaluator checkpoint"}
+"""What each checkpoint format holds, for error messages."""
 
 
 class CheckpointError(ValueError):
@@ -54,9 +56,18 @@ def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *,
     Raises:
         CheckpointError: a weight or the energy threshold is not finite (nothing is written).
     """
+    return write_payload(path, {"format": FORMAT, "model_config": model.config.to_dict(),
+                                "model": model.state_dict(), **(extra or {})})
+
+
+def write_payload(path: str | os.PathLike, payload: dict) -> Path:
+    """Writes any of our checkpoints (weights under ``"model"``) atomically, with the hash of
+    its contents.
+
+    Raises:
+        CheckpointError: a weight or the energy threshold is not finite (nothing is written).
+    """
     path = Path(path)
-    payload = {"format": FORMAT, "model_config": model.config.to_dict(),
-               "model": model.state_dict(), **(extra or {})}
     problem = non_finite(payload)
     if problem:
         raise CheckpointError(f"{path}: not written, {problem}")
@@ -67,11 +78,13 @@ def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *,
     return path
 
 
-def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu") -> dict:
-    """The checkpoint's contents.
+def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu", *,
+                    kind: str = FORMAT) -> dict:
+    """The checkpoint's contents; ``kind`` is the format it must have (the energy model's by
+    default; :mod:`cgdf.evaluator` has its own).
 
     Raises:
-        CheckpointError: missing file, not a torch file, or not a CGDF checkpoint.
+        CheckpointError: missing file, not a torch file, not of this kind, or damaged.
     """
     path = Path(path)
     if not path.is_file():
@@ -81,8 +94,10 @@ def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu")
     except Exception as exc:  # noqa: BLE001 - torch raises many types for bad files
         raise CheckpointError(f"{path}: not a readable checkpoint "
                               f"({type(exc).__name__}: {exc})") from exc
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a CGDF checkpoint (format {FORMAT!r} expected)")
+    if not isinstance(payload, dict) or payload.get("format") != kind:
+        found = payload.get("format") if isinstance(payload, dict) else None
+        raise CheckpointError(f"{path}: not a {KINDS.get(kind, kind)} (format {kind!r} "
+                              f"expected, found {found!r})")
     stored = payload.get(HASH_KEY)
     if stored is not None and stored != content_hash(payload):
         raise CheckpointError(f"{path}: damaged (its contents do not match the hash stored "

@@ -80,6 +80,8 @@ class RunSummary:
     best_set: list[int] | None = None
     sets_force_closed: float | None = None
     """Share of the arm sets in friction-cone force closure (when ranked by it)."""
+    best_set_success: float | None = None
+    """The grasp evaluator's success probability of the best set (when ranked by it)."""
 
     def to_dict(self) -> dict:
         """The JSON form: fields that are ``None`` are left out."""

@@ -33,7 +33,11 @@ def run_settings(metadata: dict, *, regions: int | None = None,
             "arch": metadata.get("arch"), "gripper": metadata.get("gripper"),
             "input": None if "input" not in metadata else Path(str(metadata["input"])).stem,
             "margin": sampler.get("margin"), "threshold": metadata.get("threshold"),
-            "reject_collisions": metadata.get("reject_collisions")}
+            "reject_collisions": metadata.get("reject_collisions"),
+            "rank": metadata.get("rank"),
+            "evaluator": None if metadata.get("evaluator") is None
+            else Path(str(metadata["evaluator"])).stem,
+            "evaluator_weight": sampler.get("evaluator_weight")}
 
 
 def differing(settings: Sequence[dict]) -> dict[str, list]:

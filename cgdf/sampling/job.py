@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import cgdf
-from cgdf.checkpoints import DEFAULT_MODEL
+from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
 from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.outputs import check_outputs, require_suffix
 from cgdf.progress import ProgressBar
@@ -24,7 +24,10 @@ from cgdf.sampling.inputs import SampleInput
 from cgdf.sampling.part_names import match_part
 from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, select
 
-RANKINGS = ("energy", "force_closure")
+
+
+RANKINGS = ("energy", "force_closure", "evaluator")
+"""How arm sets are ranked: summed energy, the mesh's force closure, or the grasp evaluator."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +70,13 @@ class SampleJob:
     reject_collisions: bool = False
     """Drop grasps the exact mesh says collide before assembling arm sets."""
     rank: str = "energy"
-    """Rank arm sets by summed energy or by the force closure of their contacts."""
+    """Rank arm sets by summed energy, the force closure of their contacts (needs a mesh) or
+    the grasp evaluator (the cloud alone)."""
+    evaluator: Path | None = None
+    """The grasp evaluator's checkpoint (``None``: the shipped one), for ``rank="evaluator"``
+    and ``evaluator_weight``."""
+    evaluator_weight: float = 0.0
+    """λ of the evaluator's guidance in the fit steps (0: none)."""
     schedule: LangevinSchedule = field(default_factory=LangevinSchedule)
     start: str = "region"
     """Start in each region's box (``region``) or the object's (``object``, the paper's)."""
@@ -96,6 +105,20 @@ class SampleJob:
             raise ValueError(f"rank: expected one of {RANKINGS}, got {self.rank!r}")
         if self.marker_every < 1:
             raise ValueError(f"marker_every must be >= 1, got {self.marker_every}")
+        if not (math.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
+            raise ValueError(f"--evaluator-guidance must be a finite number >= 0, got "
+                             f"{self.evaluator_weight}")
+
+    @property
+    def uses_evaluator(self) -> bool:
+        return self.rank == "evaluator" or self.evaluator_weight > 0
+
+    @property
+    def evaluator_path(self) -> Path | None:
+        """The evaluator checkpoint the job reads, if it reads one."""
+        if not self.uses_evaluator:
+            return None
+        return Path(self.evaluator) if self.evaluator is not None else DEFAULT_EVALUATOR
 
     @property
     def samples_path(self) -> Path:
@@ -187,8 +210,14 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
 
     check_outputs({"--out": job.out, "the grasps file": job.samples_path, "--rerun": job.rerun},
                   {"the sampled file": job.input_path, "--model": job.model,
-                   "--region-file": job.regions.file}, overwrite=job.overwrite)
+                   "--region-file": job.regions.file, "--evaluator": job.evaluator_path},
+                  overwrite=job.overwrite)
     model, meta = load_model(job.model)
+    evaluator = None
+    if job.evaluator_path is not None:
+        from cgdf.evaluator import load_evaluator
+
+        evaluator, _ = load_evaluator(job.evaluator_path)
     threshold = job.threshold if job.threshold is not None else meta.get("energy_threshold")
     if threshold is None:
         raise ValueError(f"{job.model}: no calibrated energy threshold; pass --threshold")
@@ -196,14 +225,18 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     check_memory(model.config, job.n_grasps, max(1, len(regions)))
     guidance = "none" if not regions else job.guidance
     config = SamplerConfig(n_grasps=job.n_grasps, guidance=guidance, schedule=job.schedule,
-                           seed=job.seed, start=job.start)
+                           seed=job.seed, start=job.start,
+                           evaluator_weight=job.evaluator_weight)
     if job.reject_collisions and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
     metadata = {"input": inp.name, "model": str(job.model), "model_hash": model_hash(job.model),
                 "gripper": model.config.gripper, "arch": model.config.arch, "seed": job.seed,
                 "guidance": guidance, "regions": specs, "cgdf_version": cgdf.__version__,
                 "reject_collisions": job.reject_collisions, "has_mesh": inp.has_mesh,
-                "scale": job.scale}
+                "scale": job.scale, "rank": job.rank}
+    if evaluator is not None:
+        metadata.update(evaluator=str(job.evaluator_path),
+                        evaluator_hash=model_hash(job.evaluator_path))
     log = McapRunLog(job.out, marker_every=job.marker_every, overwrite=job.overwrite)
     rerun = job.rerun is not None or job.spawn
     sink = FanOut(log, RerunRunLog(job.rerun, spawn=job.spawn, marker_every=job.marker_every,
@@ -213,7 +246,8 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
         result = run(model, inp.cloud, regions, config, threshold=threshold, sink=sink,
                      mesh=inp.mesh(), reject_collisions=job.reject_collisions, region_names=names,
                      metadata=metadata, rank_by=job.rank,
-                     mesh_arrays=(inp.vertices, inp.faces) if inp.has_mesh else None)
+                     mesh_arrays=(inp.vertices, inp.faces) if inp.has_mesh else None,
+                     evaluator=evaluator)
     finally:
         sink.close()
         if log.written != Path(job.out):  # stopped early: say where its steps are

@@ -8,9 +8,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cgdf import kin
+from cgdf.evaluator import GraspEvaluator, grasp_log_success, set_log_success
 from cgdf.grasp import ArmSet, assemble, target_grasps
 from cgdf.model import GraspEnergyModel
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary
+from cgdf.sampling.job import RANKINGS
 from cgdf.sampling.sampler import SampleResult, SamplerConfig, sample
 
 
@@ -28,18 +30,24 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
         config: SamplerConfig, *, threshold: float, sink=None, mesh: kin.Mesh | None = None,
         reject_collisions: bool = False, region_names: list[str] | None = None,
         metadata: dict | None = None, max_sets: int = 10, rank_by: str = "energy",
-        mesh_arrays: tuple[np.ndarray, np.ndarray] | None = None) -> RunOutput:
+        mesh_arrays: tuple[np.ndarray, np.ndarray] | None = None,
+        evaluator: GraspEvaluator | None = None) -> RunOutput:
     """Samples, checks and assembles; ``sink`` (a :class:`~cgdf.runlog.sink.StepSink`) sees it
     all. ``reject_collisions`` needs ``mesh``: colliding grasps then take no part in arm sets
     (the summary reports the numbers with and without). ``rank_by="force_closure"`` (needs
-    ``mesh``) ranks arm sets by the friction-cone closure of their jaw contacts."""
+    ``mesh``) ranks arm sets by the friction-cone closure of their jaw contacts;
+    ``rank_by="evaluator"`` (needs ``evaluator``) picks each region's candidates by the
+    evaluator's success probability and ranks the sets by it, from the cloud alone. The
+    evaluator also guides the fit steps when ``config.evaluator_weight > 0``."""
     if reject_collisions and mesh is None:
         raise ValueError("reject_collisions needs the object's mesh (a point cloud has none)")
-    if rank_by not in ("energy", "force_closure"):
-        raise ValueError(f"rank_by: expected 'energy' or 'force_closure', got {rank_by!r}")
+    if rank_by not in RANKINGS:
+        raise ValueError(f"rank_by: expected one of {RANKINGS}, got {rank_by!r}")
     if rank_by == "force_closure" and mesh is None:
         raise ValueError("ranking by force closure needs the object's mesh (a point cloud has "
                          "none)")
+    if rank_by == "evaluator" and evaluator is None:
+        raise ValueError("ranking by the evaluator needs an evaluator")
     gripper = model.config.gripper
     cloud = np.asarray(cloud, dtype=np.float64)
     names = region_names or [f"region_{i}" for i in range(len(regions))]
@@ -50,7 +58,8 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
             mesh_vertices=None if mesh_arrays is None else mesh_arrays[0],
             mesh_faces=None if mesh_arrays is None else mesh_arrays[1],
             gripper_segments=kin.Gripper.named(gripper).marker_segments()))
-    result = sample(model, cloud, regions, config, threshold=threshold, sink=sink)
+    result = sample(model, cloud, regions, config, threshold=threshold, sink=sink,
+                    evaluator=evaluator)
     free = None
     if mesh is not None:
         flat = result.object_from_grasp.reshape(-1, 4, 4)
@@ -63,7 +72,9 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
     if reject_collisions:
         usable &= free
     sets = assemble(result.object_from_grasp, result.e_full, usable, gripper=gripper,
-                    max_sets=max_sets, mesh=mesh if rank_by == "force_closure" else None)
+                    max_sets=max_sets, mesh=mesh if rank_by == "force_closure" else None,
+                    **(_evaluator_ranking(evaluator, cloud, result.object_from_grasp)
+                       if rank_by == "evaluator" else {}))
     summary = _summary(result, free, target, sets, reject_collisions, names)
     if sink is not None:
         k = result.object_from_grasp.shape[0]
@@ -73,6 +84,13 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
             set_grasps=np.array([s.grasps for s in sets], dtype=np.int64).reshape(-1, k),
             set_energy=np.array([s.energy for s in sets]), summary=summary))
     return RunOutput(result, free, target, sets, summary)
+
+
+def _evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.ndarray) -> dict:
+    """``assemble``'s arguments for ranking by the evaluator: each grasp's cost is its
+    −log P(success), each shortlisted set's score its log P(success) as a set."""
+    return {"cost": -grasp_log_success(evaluator, cloud, poses),
+            "score_sets": lambda sets: set_log_success(evaluator, cloud, sets)}
 
 
 def _summary(result: SampleResult, free, target, sets, reject: bool,
@@ -92,6 +110,8 @@ def _summary(result: SampleResult, free, target, sets, reject: bool,
         s.best_set = list(sets[0].grasps)
         if sets[0].fc_closed is not None:
             s.sets_force_closed = float(np.mean([x.fc_closed for x in sets]))
+        if sets[0].score is not None:
+            s.best_set_success = float(np.exp(sets[0].score))
     return s
 
 

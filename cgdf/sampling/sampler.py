@@ -14,6 +14,10 @@ steers them:
   for P and once per region.
 - ``naive``: ``E(H, k | P_t)`` alone, then only grasps with ``e′ < δ`` and ``e″ < δ`` are kept.
 
+With a grasp evaluator (:mod:`cgdf.evaluator`) and ``evaluator_weight`` λ > 0, the fit steps
+steer by ``E + λ·(−log P(success | H, P))`` instead: the evaluator's judgement of the grasp from
+the cloud pulls it off colliding and slipping poses while the energy keeps it on its region.
+
 Every step is handed to a :class:`~cgdf.runlog.sink.StepSink`, so the sampler knows nothing about
 file formats.
 """
@@ -29,6 +33,8 @@ from cgdf.diffusion.langevin import (START_MARGIN, StepState, initial_grasps_aro
                                      initial_grasps_in_boxes, langevin)
 from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.diffusion.score import tangent_gradient
+from cgdf.evaluator import GraspEvaluator
+from cgdf.evaluator.network import success_log_prob
 from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
 from cgdf.model.noise import K_MIN, sigma
 from cgdf.runlog.records import StepRecord
@@ -49,6 +55,9 @@ class SamplerConfig:
     start: str = "region"
     """Where constrained sampling draws its starting centers: in the box of the grasp's own
     region (``region``) or of the whole object (``object``, the paper's sampler)."""
+    evaluator_weight: float = 0.0
+    """λ of the evaluator's −log P(success) in the fit steps' energy (0: no evaluator guidance;
+    above 0 the sampler needs an evaluator)."""
 
     def __post_init__(self) -> None:
         if self.guidance not in GUIDANCES:
@@ -57,6 +66,9 @@ class SamplerConfig:
             raise ValueError(f"start: expected one of {STARTS}, got {self.start!r}")
         if self.n_grasps < 1:
             raise ValueError(f"n_grasps must be >= 1, got {self.n_grasps}")
+        if not (np.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
+            raise ValueError(f"evaluator_weight must be a finite number >= 0, got "
+                             f"{self.evaluator_weight}")
 
 
 @dataclass
@@ -70,18 +82,21 @@ class SampleResult:
 
 
 def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray] | None,
-           config: SamplerConfig, *, threshold: float, sink=None) -> SampleResult:
+           config: SamplerConfig, *, threshold: float, sink=None,
+           evaluator: GraspEvaluator | None = None) -> SampleResult:
     """Samples ``config.n_grasps`` grasps per region on ``cloud (N, 3)`` (object frame, m).
 
     ``regions`` are index arrays into the cloud (``None`` or empty for unconstrained sampling,
     which then needs ``guidance="none"``). ``threshold`` is δ: the naive mode keeps grasps with
-    ``e′ < δ`` and ``e″ < δ``, and every mode reports that kept share.
+    ``e′ < δ`` and ``e″ < δ``, and every mode reports that kept share. ``evaluator`` steers the
+    fit steps when ``config.evaluator_weight > 0``.
     """
     cloud_t = _as_cloud(cloud)
     constrained = bool(regions)
     if constrained == (config.guidance == "none"):
         raise ValueError("unconstrained sampling takes guidance 'none' and no regions; "
                          "'part' and 'naive' need at least one region")
+    _check_evaluator(model, evaluator, config)
     model.eval()
     with torch.no_grad():
         full = model.encode(cloud_t)
@@ -97,6 +112,8 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
         c0, r0 = initial_grasps_around(cloud_t.expand(r_count, -1, -1), config.n_grasps, g,
                                        config.margin)
     energy = _GuidedEnergy(model, full, parts, config.guidance)
+    if config.evaluator_weight > 0:
+        energy.add_evaluator(evaluator, cloud_t, config.evaluator_weight)
 
     def on_step(state: StepState) -> None:
         if sink is not None:
@@ -129,6 +146,18 @@ class _GuidedEnergy:
             self.both_latent = ShapeLatent(torch.cat([self.full.features, self.parts.features]),
                                            torch.cat([self.full.center, self.parts.center]))
         self._last: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.evaluator, self.eval_cloud, self.eval_weight = None, None, 0.0
+
+    def add_evaluator(self, evaluator: GraspEvaluator, cloud: torch.Tensor,
+                      weight: float) -> None:
+        """Adds ``weight · (−log P(success))`` to the steering energy in the fit steps."""
+        self.evaluator, self.eval_weight = evaluator, weight
+        self.eval_cloud = cloud.expand(self.full.center.shape[0], -1, -1)
+
+    def _evaluator_cost(self, c: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        poses = center_rotation_to_pose(c, r, self.model.grasp_center)
+        emb = self.evaluator.embed(self.eval_cloud, poses)
+        return -success_log_prob(self.evaluator.grasp_logits(emb))
 
     def _branches(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
         """``(e′, e″)`` (``e″`` is NaN without regions); with regions both in one batch."""
@@ -152,8 +181,13 @@ class _GuidedEnergy:
             e_full, e_part = self._branches(cv, rv, k)
             branches["full"], branches["part"] = e_full.detach(), e_part.detach()
             if self.guidance == "part":
-                return torch.maximum(e_full, e_part)
-            return e_part if self.guidance == "naive" else e_full
+                e = torch.maximum(e_full, e_part)
+            else:
+                e = e_part if self.guidance == "naive" else e_full
+            # The fit steps run at k_min (in float32); the last annealed step is far above.
+            if self.evaluator is not None and float(k.max()) < 2 * K_MIN:
+                e = e + self.eval_weight * self._evaluator_cost(cv, rv)
+            return e
 
         e, grad = tangent_gradient(steer, c, r, self.model.config.translation_unit)
         self._last = (branches["full"], branches["part"])
@@ -168,6 +202,18 @@ class _GuidedEnergy:
             e_full=e_full.numpy(),
             e_part=e_part.numpy(), active_part=(e_part > e_full).numpy(),
             grad_norm=state.grad_norm.numpy())
+
+
+def _check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
+                     config: SamplerConfig) -> None:
+    if config.evaluator_weight > 0 and evaluator is None:
+        raise ValueError("evaluator guidance (evaluator_weight > 0) needs an evaluator")
+    if evaluator is not None and evaluator.config.gripper != model.config.gripper:
+        raise ValueError(f"the evaluator judges the {evaluator.config.gripper!r} gripper, the "
+                         f"model samples for {model.config.gripper!r}")
+    if evaluator is not None and evaluator.config.region_bit:
+        raise ValueError("this evaluator reads target regions (a VCGS evaluator); guidance "
+                         "takes one that judges grasps from the cloud alone")
 
 
 def _as_cloud(cloud) -> torch.Tensor:

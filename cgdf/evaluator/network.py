@@ -1,0 +1,191 @@
+"""The evaluator network.
+
+A grasp is judged by what the cloud looks like from its gripper: the ``local_points`` cloud
+points nearest the gripper's axis (the approach line from its stem to its fingertips, so palm
+and fingers are covered as well as the space between the jaws), in the gripper frame relative to
+the grasp center and scaled by the gripper's size, each with its distance to the center and,
+when the config asks for it, whether it lies in the target region. A PointNet (a shared point
+MLP, max- and mean-pooled) turns them into the grasp's embedding; a head reads three logits from
+it: the gripper collides, both jaws make contact, and both contacts are antipodal within the
+friction cone. An arm set's logit (force closure of all its contacts) comes from its arms'
+embeddings with their poses in the object's frame, pooled over the arms, so one head serves any
+number of arms.
+
+Everything is differentiable in the poses (the choice of the nearest points is not, and need
+not be), so the success log-probability can steer the sampler.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.functional import logsigmoid
+
+from cgdf import kin
+
+LOGITS = ("collision", "contacts", "antipodal")
+"""The per-grasp logits, in order."""
+
+
+@dataclass(frozen=True)
+class EvaluatorConfig:
+    gripper: str = "da2"
+    local_points: int = 48
+    """Cloud points each grasp reads (nearest to the gripper's axis)."""
+    point_hidden: int = 64
+    """Width of the shared point MLP (and of the pooled embedding's halves)."""
+    head_hidden: int = 64
+    set_hidden: int = 64
+    region_bit: bool = False
+    """Points carry whether they are in the target region (the VCGS evaluator's input)."""
+
+    def __post_init__(self) -> None:
+        if self.gripper not in kin.GRIPPERS:
+            raise ValueError(f"evaluator: unknown gripper {self.gripper!r}; known: "
+                             f"{list(kin.GRIPPERS)}")
+        for name in ("local_points", "point_hidden", "head_hidden", "set_hidden"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"evaluator: {name} must be >= 1, got {getattr(self, name)}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EvaluatorConfig":
+        known = set(cls.__dataclass_fields__)
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"evaluator config: unknown keys {sorted(unknown)}")
+        return cls(**d)
+
+
+def _mlp(*widths: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(widths[:-1], widths[1:]):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*layers[:-1])
+
+
+class GraspEvaluator(nn.Module):
+    def __init__(self, config: EvaluatorConfig = EvaluatorConfig()) -> None:
+        super().__init__()
+        self.config = c = config
+        hand = kin.Gripper.named(c.gripper)
+        self.register_buffer("grasp_center", torch.tensor(hand.grasp_center, dtype=torch.float32))
+        self.scale = float(hand.max_opening)
+        lows = [p.center[1] - p.half_extents[1] for p in hand.parts]
+        highs = [p.center[1] + p.half_extents[1] for p in hand.parts]
+        self.axis = (min(lows), max(highs))  # the gripper's extent along its approach (m)
+        point_in = 4 + int(c.region_bit)
+        self.points = _mlp(point_in, c.point_hidden // 2, c.point_hidden, c.point_hidden)
+        self.embed_dim = 2 * c.point_hidden
+        self.grasp_head = _mlp(self.embed_dim, c.head_hidden, len(LOGITS))
+        self.arm = _mlp(self.embed_dim + 9, c.set_hidden, c.set_hidden)
+        self.set_head = _mlp(2 * c.set_hidden, c.set_hidden, 1)
+
+    def local_features(self, cloud: torch.Tensor, poses: torch.Tensor,
+                       region: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, G, local_points, F)`` point features of grasps ``poses (B, G, 4, 4)`` on
+        ``cloud (B, N, 3)`` (``region (B, N)``: in-region flags, when the config reads them)."""
+        if self.config.region_bit and region is None:
+            raise ValueError("this evaluator reads target regions: pass the region mask")
+        rot, trans = poses[..., :3, :3], poses[..., :3, 3]
+        b, g, n = poses.shape[0], poses.shape[1], cloud.shape[1]
+        k = min(self.config.local_points, n)
+        with torch.no_grad():  # which points: the nearest to the gripper's axis, palm to tips
+            local = torch.einsum("bgnj,bgjl->bgnl", cloud[:, None] - trans[:, :, None], rot)
+            along = local[..., 1].clamp(float(self.axis[0]), float(self.axis[1]))
+            off_axis = local - torch.stack([torch.zeros_like(along), along,
+                                            torch.zeros_like(along)], dim=-1)
+            nearest = off_axis.norm(dim=-1).topk(k, dim=-1, largest=False).indices
+        points = torch.gather(cloud[:, None].expand(b, g, n, 3), 2,
+                              nearest.unsqueeze(-1).expand(-1, -1, -1, 3))
+        # In each gripper's frame: q = Rᵀ (p − t), as rows (p − t) R.
+        offset = torch.einsum("bgkj,bgjl->bgkl", points - trans[:, :, None], rot) \
+            - self.grasp_center
+        feats = [offset / self.scale, offset.norm(dim=-1, keepdim=True) / self.scale]
+        if self.config.region_bit:
+            flags = region.to(cloud.dtype)[:, None].expand(-1, poses.shape[1], -1)
+            feats.append(torch.gather(flags, 2, nearest).unsqueeze(-1))
+        return torch.cat(feats, dim=-1)
+
+    def embed(self, cloud: torch.Tensor, poses: torch.Tensor,
+              region: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, G, embed_dim)`` embeddings of the grasps."""
+        h = self.points(self.local_features(cloud, poses, region))
+        return torch.cat([h.amax(dim=2), h.mean(dim=2)], dim=-1)
+
+    def grasp_logits(self, embedding: torch.Tensor) -> torch.Tensor:
+        """``(…, 3)`` logits in the order of :data:`LOGITS`."""
+        return self.grasp_head(embedding)
+
+    def set_logit(self, embedding: torch.Tensor, poses: torch.Tensor,
+                  cloud: torch.Tensor) -> torch.Tensor:
+        """``(B, S)`` force-closure logits of arm sets: ``embedding (B, S, K, E)`` and ``poses
+        (B, S, K, 4, 4)`` of their arms, on ``cloud (B, N, 3)``."""
+        lo, hi = cloud.amin(dim=1), cloud.amax(dim=1)
+        center = (0.5 * (lo + hi))[:, None, None]
+        size = (0.5 * (hi - lo)).amax(dim=-1).clamp_min(1e-3)[:, None, None, None]
+        rot = poses[..., :3, :3]
+        grasp_center = rot @ self.grasp_center + poses[..., :3, 3]
+        where = torch.cat([(grasp_center - center) / size, rot[..., 0], rot[..., 1]], dim=-1)
+        arms = self.arm(torch.cat([embedding, where], dim=-1))
+        return self.set_head(torch.cat([arms.mean(dim=2), arms.amax(dim=2)], dim=-1))[..., 0]
+
+
+def success_log_prob(logits: torch.Tensor) -> torch.Tensor:
+    """log P(success) of grasps from their logits: collision-free and antipodal (which implies
+    contact), taken as independent."""
+    return logsigmoid(-logits[..., 0]) + logsigmoid(logits[..., 2])
+
+
+def _cloud_tensor(evaluator: GraspEvaluator, cloud, region_mask) -> tuple:
+    c = torch.as_tensor(np.asarray(cloud, dtype=np.float32))
+    if c.ndim != 2 or c.shape[1] != 3 or len(c) == 0:
+        raise ValueError(f"cloud: expected shape (N, 3) with N > 0, got {tuple(c.shape)}")
+    region = None
+    if evaluator.config.region_bit:
+        if region_mask is None:
+            raise ValueError("this evaluator reads target regions: pass region_mask")
+        region = torch.as_tensor(np.asarray(region_mask, dtype=bool))[None]
+    return c[None], region
+
+
+def grasp_log_success(evaluator: GraspEvaluator, cloud, poses, region_mask=None, *,
+                      batch: int = 1024) -> np.ndarray:
+    """log P(success) of every grasp ``poses (…, 4, 4)`` on ``cloud (N, 3)``, shape ``(…)``."""
+    p = np.asarray(poses, dtype=np.float32)
+    shape = p.shape[:-2]
+    flat = torch.as_tensor(p.reshape(-1, 4, 4))
+    c, region = _cloud_tensor(evaluator, cloud, region_mask)
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(flat), batch):
+            emb = evaluator.embed(c, flat[None, start:start + batch], region)
+            out.append(success_log_prob(evaluator.grasp_logits(emb))[0])
+    values = torch.cat(out) if out else torch.zeros(0)
+    return values.double().numpy().reshape(shape)
+
+
+def set_log_success(evaluator: GraspEvaluator, cloud, sets, region_mask=None, *,
+                    batch: int = 256) -> np.ndarray:
+    """log P(success) of arm sets ``sets (S, K, 4, 4)``: every arm's grasp succeeds and the set
+    is in force closure, shape ``(S,)``."""
+    s = np.asarray(sets, dtype=np.float32)
+    if s.ndim != 4 or s.shape[2:] != (4, 4):
+        raise ValueError(f"sets: expected shape (S, K, 4, 4), got {s.shape}")
+    c, region = _cloud_tensor(evaluator, cloud, region_mask)
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(s), batch):
+            block = torch.as_tensor(s[start:start + batch])
+            n, k = block.shape[:2]
+            emb = evaluator.embed(c, block.reshape(1, n * k, 4, 4), region).view(1, n, k, -1)
+            arms = success_log_prob(evaluator.grasp_logits(emb)).sum(dim=-1)
+            closure = logsigmoid(evaluator.set_logit(emb, block[None], c))
+            out.append((arms + closure)[0])
+    values = torch.cat(out) if out else torch.zeros(0)
+    return values.double().numpy()

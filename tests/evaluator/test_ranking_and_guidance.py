@@ -1,0 +1,143 @@
+"""The evaluator at work: ranking arm sets (``--rank evaluator``), guiding the fit steps
+(``--evaluator-guidance``), the labelling and training commands, and the eval table's pipeline
+rows."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cgdf.diffusion.schedule import LangevinSchedule
+from cgdf.evaluator import grasp_log_success, load_evaluator
+from cgdf.model.checkpoint import load_model
+from cgdf.objects import make_procedural
+from cgdf.runlog.mcap_log import read_run
+from cgdf.sampling.inputs import from_object
+from cgdf.sampling.regions import random_regions
+from cgdf.sampling.sampler import SamplerConfig, sample
+
+SHORT = LangevinSchedule(steps=6, fit_steps=6)
+
+
+@pytest.fixture(scope="module")
+def chair():
+    return from_object(make_procedural("chair", 0), seed=0)
+
+
+def test_guidance_raises_the_evaluators_success_of_the_final_grasps(fitted_chair, slab_evaluator,
+                                                                    chair):
+    model, meta = load_model(fitted_chair)
+    evaluator, _ = load_evaluator(slab_evaluator)
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(0))
+    config = SamplerConfig(n_grasps=24, schedule=SHORT, seed=1)
+    plain = sample(model, chair.cloud, regions, config, threshold=1e9)
+    guided = sample(model, chair.cloud, regions, replace(config, evaluator_weight=3.0),
+                    threshold=1e9, evaluator=evaluator)
+    before = grasp_log_success(evaluator, chair.cloud, plain.object_from_grasp)
+    after = grasp_log_success(evaluator, chair.cloud, guided.object_from_grasp)
+    assert after.mean() > before.mean() + 0.05
+    # Only the fit steps are guided: the annealed steps alone give the same grasps.
+    anneal = replace(config, schedule=replace(SHORT, fit_steps=0))
+    a = sample(model, chair.cloud, regions, anneal, threshold=1e9)
+    b = sample(model, chair.cloud, regions, replace(anneal, evaluator_weight=3.0), threshold=1e9,
+               evaluator=evaluator)
+    assert np.array_equal(a.object_from_grasp, b.object_from_grasp)
+    with pytest.raises(ValueError, match="needs an evaluator"):
+        sample(model, chair.cloud, regions, replace(config, evaluator_weight=1.0), threshold=1e9)
+    with pytest.raises(ValueError, match="evaluator_weight must be a finite number >= 0"):
+        SamplerConfig(evaluator_weight=-1.0)
+
+
+def test_rank_evaluator_and_guidance_through_the_command_line(fitted_chair, slab_evaluator,
+                                                              chair_only, tmp_path, capsys):
+    import h5py
+
+    from cgdf.cli import main
+
+    h5 = chair_only / "grasps" / "chair_000000.h5"
+    out = tmp_path / "run.mcap"
+    common = ["sample", str(h5), "--model", str(fitted_chair), "--out", str(out),
+              "--n-grasps", "16", "--steps", "6", "--fit-steps", "4", "--threshold", "1e9",
+              "--no-progress", "--evaluator", str(slab_evaluator)]
+    assert main(common + ["--rank", "evaluator", "--evaluator-guidance", "2"]) == 0
+    assert "the evaluator gives the best" in capsys.readouterr().out
+    log = read_run(out)
+    assert log.metadata["rank"] == "evaluator"
+    assert log.metadata["sampler"]["evaluator_weight"] == 2.0
+    assert log.metadata["evaluator"] == str(slab_evaluator) and log.metadata["evaluator_hash"]
+    evaluator, _ = load_evaluator(slab_evaluator)
+    with h5py.File(out.with_suffix(".h5")) as f:
+        poses, sets = f["cgdf/samples/poses"][()], f["cgdf/set_grasps"][()]
+    assert len(sets) > 1
+    # The sets come best first by the evaluator: the first set's arms score at least as well
+    # as the last set's.
+    arm = grasp_log_success(evaluator, log.cloud, poses)
+    first = sum(arm[r, g] for r, g in enumerate(sets[0]))
+    last = sum(arm[r, g] for r, g in enumerate(sets[-1]))
+    assert first >= last - 1.0
+    assert main(common + ["--overwrite", "--evaluator-guidance", "-1"]) == 2
+    assert "--evaluator-guidance must be a finite number >= 0" in capsys.readouterr().err
+    assert main(common[:-1] + [str(tmp_path / "none.pt"), "--overwrite", "--rank",
+                               "evaluator"]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+
+
+def test_label_then_train_commands_resume_and_record_their_lineage(fitted_chair, tiny_data,
+                                                                   tmp_path, capsys):
+    from cgdf.cli import main
+
+    labels = tmp_path / "labels"
+    args = ["evaluator", "label", "--data", str(tiny_data), "--out", str(labels), "--model",
+            str(fitted_chair), "--part-grasps", "3", "--free-grasps", "6", "--no-progress"]
+    assert main(args) == 0
+    files = sorted((labels / "labels").glob("*.h5"))
+    assert [f.stem for f in files] == ["chair_000000", "stool_000001"]
+    stamps = [f.stat().st_mtime_ns for f in files]
+    assert main(args) == 0  # resumed: nothing to redo
+    assert [f.stat().st_mtime_ns for f in files] == stamps
+    from cgdf.train.evaluator_data import read_labels
+
+    one = read_labels(files[0])
+    # 3 per region x 2 regions and 6 free, each final + 3 snapshots + perturbed.
+    assert len(one.object_from_grasp) == (6 + 6) * 5
+    assert one.pairs.max() < len(one.object_from_grasp) and one.pair_closed.dtype == bool
+    run = tmp_path / "run"
+    train = ["evaluator", "train", "--labels", str(labels), "--val", str(labels), "--out",
+             str(run), "--steps", "4", "--eval-every", "2", "--batch-objects", "2",
+             "--no-progress"]
+    assert main(train) == 0
+    capsys.readouterr()
+    evaluator, meta = load_evaluator(run / "evaluator.pt")
+    assert [h["step"] for h in meta["history"]] == [2, 4]
+    assert "success_auc" in meta["history"][-1]
+    assert meta["command"].startswith(f"cgdf evaluator train --labels {labels} --out {run}")
+    assert "--steps 4 " in meta["command"] and "--lr 0.001" in meta["command"]
+    assert meta["label_settings"]["split"] == "train"
+    assert json.loads((run / "history.json").read_text()) == meta["history"]
+    assert main(train) == 2  # an evaluator is there: not replaced without --overwrite
+    assert "pass --overwrite" in capsys.readouterr().err
+    assert main(["evaluator", "train", "--labels", str(tmp_path), "--out", str(tmp_path / "x"),
+                 "--no-progress"]) == 2
+    assert "no label files" in capsys.readouterr().err
+
+
+def test_the_eval_tables_pipeline_rows(fitted_chair, slab_evaluator, chair_only, tmp_path):
+    from cgdf.eval.table import TableConfig, run_table
+
+    config = TableConfig(n_grasps=8, schedule=LangevinSchedule(steps=3, fit_steps=2), workers=1)
+    table = run_table([fitted_chair], chair_only, tmp_path / "t", splits=("test",),
+                      config=config, progress=False, evaluator=slab_evaluator)
+    (result,) = table.per_object[("model", "test")]
+    for row in ("pipeline_energy", "pipeline_exact", "pipeline_evaluator"):
+        assert 0.0 <= result[row]["fc_cone"] <= 1.0 and result[row]["sets"] <= 10
+    # The exact ranking re-orders a shortlist that holds the energy's top sets: never fewer
+    # closed sets among its best.
+    assert result["pipeline_exact"]["fc_cone"] >= result["pipeline_energy"]["fc_cone"]
+    md = (tmp_path / "t" / "table.md").read_text()
+    assert "by the evaluator (cloud only)" in md and "on the worst object" in md
+    none = run_table([fitted_chair], chair_only, tmp_path / "n", splits=("test",),
+                     config=config, progress=False, evaluator=None)
+    assert "pipeline_evaluator" not in none.per_object[("model", "test")][0]
