@@ -1,5 +1,10 @@
 """Checkpoints: state dicts plus the full model config, the training data fingerprint and
-(for resuming) optimiser, scheduler and step. Always loaded with ``weights_only=True``."""
+(for resuming) optimiser, scheduler and step. Always loaded with ``weights_only=True``.
+
+One format for every architecture: the model config's ``arch`` says which network the weights
+belong to (checkpoints without one are energy models). :func:`load_model` loads the energy
+models (``cgdf``, ``se3diff``) and refuses others by name; :func:`cgdf.model.vcgs.load_vcgs`
+loads the VCGS sampler."""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ from pathlib import Path
 
 import torch
 
-from cgdf.model.config import ModelConfig
+from cgdf.model.config import ARCHS, ModelConfig
 from cgdf.model.energy import GraspEnergyModel
 
 FORMAT = "cgdf-checkpoint-1"
@@ -47,9 +52,10 @@ HASH_KEY = "content_sha256"
 written before it existed have none and are read as they are)."""
 
 
-def save_checkpoint(path: str | os.PathLike, model: GraspEnergyModel, *,
+def save_checkpoint(path: str | os.PathLike, model: torch.nn.Module, *,
                     extra: dict | None = None) -> Path:
-    """Writes atomically (temporary file, then rename).
+    """Writes ``model`` (any of our networks: a module with a ``config`` that has ``to_dict``)
+    atomically (temporary file, then rename).
 
     Raises:
         CheckpointError: a weight or the energy threshold is not finite (nothing is written).
@@ -118,15 +124,42 @@ def _feed(h, obj) -> None:
         h.update(json.dumps(obj, default=repr).encode())
 
 
+def checkpoint_arch(payload: dict) -> str:
+    """The architecture a checkpoint's model config names (``cgdf`` where it names none)."""
+    config = payload.get("model_config")
+    return str(config.get("arch", "cgdf")) if isinstance(config, dict) else "cgdf"
+
+
 def load_model(path: str | os.PathLike,
                device: str | torch.device = "cpu") -> tuple[GraspEnergyModel, dict]:
-    """The model in ``eval()`` mode, and the checkpoint's other entries."""
+    """The energy model in ``eval()`` mode, and the checkpoint's other entries.
+
+    Raises:
+        CheckpointError: see :func:`read_checkpoint`; also a checkpoint of another architecture
+            (a VCGS sampler: :func:`cgdf.model.vcgs.load_vcgs`), weights that do not fit their
+            config, or non-finite weights.
+    """
     payload = read_checkpoint(path, device)
+    arch = checkpoint_arch(payload)
+    if arch not in ARCHS:
+        hint = "; load it with cgdf.model.vcgs.load_vcgs" if arch == "vcgs" else ""
+        raise CheckpointError(f"{path}: a {arch!r} checkpoint, not a grasp energy model "
+                              f"({', '.join(ARCHS)}){hint}")
+    return load_weights(path, payload,
+                        lambda d: GraspEnergyModel.from_config(ModelConfig.from_dict(d)), device)
+
+
+def load_weights(path: str | os.PathLike, payload: dict, build, device) -> tuple:
+    """``build(model_config)`` with the checkpoint's weights, on ``device``, in ``eval()`` mode,
+    and the checkpoint's other entries.
+
+    Raises:
+        CheckpointError: the weights do not fit the config, or are not finite.
+    """
     try:
-        config = ModelConfig.from_dict(payload["model_config"])
-        model = GraspEnergyModel.from_config(config).to(device)
+        model = build(payload["model_config"]).to(device)
         model.load_state_dict(payload["model"])
-    except (KeyError, ValueError, RuntimeError) as exc:
+    except (KeyError, ValueError, TypeError, RuntimeError) as exc:
         raise CheckpointError(f"{path}: does not match the model it describes ({exc})") from exc
     problem = non_finite(payload)
     if problem:
