@@ -1,4 +1,4 @@
-"""``cgdf dataset make | split | info``."""
+"""``cgdf dataset make | split | info | regions``."""
 
 from __future__ import annotations
 
@@ -48,6 +48,37 @@ def register(sub) -> None:
     info.add_argument("--mesh-dir", help="where a DA² file's mesh lives")
     info.add_argument("--json", action="store_true", help="print JSON")
     info.set_defaults(func=_info)
+    _register_regions(dsub)
+
+
+def _register_regions(dsub) -> None:
+    from cgdf.train.region_settings import RegionSettings
+
+    d = RegionSettings()
+    regions = add_command(dsub, "regions", "draw random target regions on each object's cloud, "
+                                           "each with its on-region grasps (VCGS training data)")
+    regions.add_argument("dir", help="dataset directory (from `cgdf dataset make`)")
+    regions.add_argument("--out", help="where the region files go (resumable; default "
+                                       "DIR/regions)")
+    regions.add_argument("--per-object", type=int, default=d.per_object,
+                         help="regions drawn per object (those holding no grasp are dropped)")
+    regions.add_argument("--points", type=int, default=d.points,
+                         help="surface points of the cloud the regions are drawn on")
+    regions.add_argument("--knn", type=int, default=d.knn, help="points of a kNN region")
+    regions.add_argument("--radius-share", type=float, default=d.radius_share,
+                         help="share of regions grown as a ball of radius U(0, half the cloud's "
+                              "box diagonal) instead")
+    regions.add_argument("--distance", type=float, default=d.distance,
+                         help="a grasp is on a region when its centre is within this (m) of a "
+                              "region point")
+    regions.add_argument("--min-quality", type=float, default=d.min_quality,
+                         help="only arms of pairs with 0.5 FC + 0.4 Dex + 0.1 Tor at least this")
+    regions.add_argument("--overwrite", action="store_true",
+                         help="redo every object, also where --out was made otherwise (refused "
+                              "without it)")
+    seed_argument(regions)
+    progress_argument(regions)
+    regions.set_defaults(func=_regions)
 
 
 def _holdout_argument(p: argparse.ArgumentParser) -> None:
@@ -123,4 +154,26 @@ def _info(args: argparse.Namespace) -> int:
 
     summary = summarize(read_grasp_file(args.file, args.mesh_dir))
     print(json.dumps(summary, indent=1) if args.json else format_summary(summary))
+    return 0
+
+
+def _regions(args: argparse.Namespace) -> int:
+    from cgdf.train.region_data import make_regions, regions_dir
+    from cgdf.train.region_settings import RegionSettings
+
+    settings = RegionSettings(points=args.points, per_object=args.per_object, knn=args.knn,
+                              radius_share=args.radius_share, distance=args.distance,
+                              min_quality=args.min_quality, seed=args.seed)
+    results = make_regions(args.dir, args.out, settings=settings, progress=not args.no_progress,
+                           overwrite=args.overwrite)
+    done = [r for r in results if r.status == "done"]
+    rejected = [r for r in results if r.status == "rejected"]
+    empty = sum(r.regions == 0 for r in done)
+    print(f"{regions_dir(args.dir, args.out)}: {len(done)} objects done "
+          f"({sum(r.regions for r in done)} regions kept, {sum(r.dropped for r in done)} dropped "
+          f"for holding no grasp{f', {empty} objects left without one' if empty else ''}), "
+          f"{sum(r.status == 'skipped' for r in results)} already done, {len(rejected)} "
+          "rejected")
+    for r in rejected[:10]:
+        print(f"  rejected {r.name}: {r.reason}")
     return 0

@@ -1,5 +1,5 @@
-"""A two-object dataset (a procedural chair and a bar) and a tiny model config for the model and
-training tests."""
+"""A two-object dataset (a procedural chair and stool), its region files, and a tiny model config
+for the model and training tests."""
 
 from __future__ import annotations
 
@@ -61,3 +61,27 @@ def fitted_chair(chair_only, tmp_path_factory) -> Path:
                          val_every=10**6, checkpoint_every=10**6, seed=5)
     Trainer(chair_only, out, TINY, replace(config)).run(progress=False)
     return out / "model.pt"
+
+
+REGIONS_FAST = dict(points=300, per_object=12, knn=30)
+"""Region settings for the tests: a small cloud, few regions."""
+
+
+@pytest.fixture(scope="session")
+def tiny_regions(tiny_data, tmp_path_factory) -> Path:
+    """Region files of :func:`tiny_data`'s two objects (kept apart from the shared dataset)."""
+    from cgdf.train.region_data import RegionSettings, make_regions
+
+    out = tmp_path_factory.mktemp("tiny_regions")
+    make_regions(tiny_data, out, settings=RegionSettings(**REGIONS_FAST), progress=False)
+    return out
+
+
+@pytest.fixture(scope="session")
+def chair_regions(chair_only, tmp_path_factory) -> Path:
+    """The chair's regions on a 1000-point cloud (the sampler's size), 24 of them."""
+    from cgdf.train.region_data import RegionSettings, make_regions
+
+    out = tmp_path_factory.mktemp("chair_regions")
+    make_regions(chair_only, out, settings=RegionSettings(per_object=24), progress=False)
+    return out
