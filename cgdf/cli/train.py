@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cgdf.cli.options import (add_command, defaults, progress_argument, schedule_arguments,
                               schedule_from, seed_argument)
+from cgdf.cli.train_vcgs import refuse_vcgs_options, run_arch, train_vcgs, vcgs_arguments
 from cgdf.train.config import MiningConfig, TrainConfig
 
 # (flag, config field: ``name`` of TrainConfig or ``mining.name`` of MiningConfig, help). Each
@@ -17,7 +18,7 @@ _TRAIN_OPTIONS = (
     ("--max-minutes", "max_minutes", "stop with a checkpoint after this wall time (0: no limit)"),
     ("--lr", "lr", "peak learning rate"),
     ("--batch-objects", "batch_objects", "objects per step"),
-    ("--grasps-per-object", "grasps_per_object", "grasps per object"),
+    ("--grasps-per-object", "grasps_per_object", "grasps per object (--arch vcgs: per region)"),
     ("--sdf-weight", "sdf_weight", "weight of the auxiliary SDF loss"),
     ("--negative-weight", "negative_weight",
      "weight of the hard-negative energy contrast (0: off)"),
@@ -43,7 +44,7 @@ _CHOICES = {"noise_draw": ("uniform_k", "log_sigma"), "score_weighting": ("none"
 
 def register(sub) -> None:
     train = add_command(sub, "train", "train a grasp energy model by SE(3) denoising score "
-                                      "matching")
+                                      "matching (or the VCGS baseline, a CVAE sampler)")
     train.add_argument("--data", required=True, help="dataset directory (from `cgdf dataset make`)")
     train.add_argument("--out", required=True,
                        help="run directory: model.pt and last.pt are rewritten at every "
@@ -51,9 +52,10 @@ def register(sub) -> None:
                             "line names model.pt's step), not when model.pt appears")
     model = train.add_argument_group("model (not with --init, which takes the checkpoint's)")
     # No default here, so that an explicit choice can be told from none.
-    model.add_argument("--arch", default=argparse.SUPPRESS, choices=("cgdf", "se3diff"),
-                       help="tri-plane features (cgdf, the default) or one global latent "
-                            "(se3diff baseline)")
+    model.add_argument("--arch", default=argparse.SUPPRESS, choices=("cgdf", "se3diff", "vcgs"),
+                       help="tri-plane features (cgdf, the default), one global latent "
+                            "(se3diff baseline) or the constrained CVAE sampler (vcgs baseline, "
+                            "trained on `cgdf dataset regions` files)")
     model.add_argument("--config", default=argparse.SUPPRESS, choices=("small", "paper"),
                        help="model size: small (CPU, the default) or paper (the peers' sizes, "
                             "for a GPU)")
@@ -76,6 +78,7 @@ def register(sub) -> None:
                        choices=_CHOICES.get(field), metavar=None if field in _CHOICES else
                        flag[2:].upper().replace("-", "_"))
     train.add_argument("--rerun", metavar="FILE.rrd", help="also log the loss curves to rerun")
+    vcgs_arguments(train)
     progress_argument(train)
     train.set_defaults(func=_train)
     quality = add_command(sub, "model-quality", "sample grasps on a dataset split and check "
@@ -106,6 +109,9 @@ def _train(args: argparse.Namespace) -> int:
     from cgdf.model import preset
     from cgdf.train import Trainer
 
+    if run_arch(args) == "vcgs":
+        return train_vcgs(args, _TRAIN_OPTIONS)
+    refuse_vcgs_options(args)
     config = train_config(args)
     model_flags = [f"--{n.replace('_', '-')}" for n in ("arch", "config", "energy_scaling")
                    if n in args]

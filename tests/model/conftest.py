@@ -1,4 +1,4 @@
-"""A two-object dataset (a procedural chair and stool), its region files, and a tiny model config
+"""A two-object dataset (a procedural chair and stool), its region files, and tiny model configs
 for the model and training tests."""
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ import pytest
 from cgdf.data.labelling import LabelConfig
 from cgdf.data.make import ObjectSpec, make_dataset
 from cgdf.model import ModelConfig
+from cgdf.model.vcgs import VcgsConfig
 
 TINY = ModelConfig(n_query_points=8, vn_hidden=8, c_dim=6, n_blocks=2, knn=8,
                    plane_resolution=16, unet_depth=2, unet_width=8, mlp_hidden=32, mlp_layers=3,
@@ -62,6 +63,9 @@ def fitted_chair(chair_only, tmp_path_factory) -> Path:
     Trainer(chair_only, out, TINY, replace(config)).run(progress=False)
     return out / "model.pt"
 
+
+VCGS_TINY = VcgsConfig(point_widths=(32, 64), latent_dim=4, hidden=64, layers=2)
+"""A VCGS network of some 30 k parameters: tens of milliseconds per training step."""
 
 REGIONS_FAST = dict(points=300, per_object=12, knn=30)
 """Region settings for the tests: a small cloud, few regions."""
