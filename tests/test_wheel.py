@@ -27,7 +27,7 @@ def test_an_installed_wheel_finds_its_model_and_samples(tmp_path):
     (wheel,) = (tmp_path / "dist").glob("cgdf-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     assert {"cgdf/checkpoints/cgdf_small.pt", "cgdf/checkpoints/se3diff_small.pt",
-            "cgdf/py.typed", "explorer/cli.py"} <= names
+            "cgdf/checkpoints/evaluator_small.pt", "cgdf/py.typed", "explorer/cli.py"} <= names
     assert any(n.startswith("cgdf/_kin") and n.endswith(".so") for n in names)
     # A fresh environment that borrows only the dependencies (torch, numpy, ...) of this one:
     # a path in a .pth file is not a site directory, so this checkout's editable install stays out.
@@ -42,7 +42,7 @@ def test_an_installed_wheel_finds_its_model_and_samples(tmp_path):
     assert "--n-grasps" in _run([cgdf, "sample", "--help"], cwd=tmp_path, env=env).stdout
     trimesh.creation.box(extents=(0.5, 0.06, 0.06)).export(tmp_path / "bar.obj")
     _run([cgdf, "sample", "bar.obj", "--out", "run.mcap", "--n-grasps", "6", "--steps", "5",
-          "--fit-steps", "0", "--no-progress"], cwd=tmp_path, env=env)
+          "--fit-steps", "0", "--no-progress", "--rank", "evaluator"], cwd=tmp_path, env=env)
     where = _run([venv / "bin" / "python", "-c",
                   "import cgdf, cgdf.checkpoints as c; print(cgdf.__file__); "
                   "print(c.DEFAULT_MODEL)"], cwd=tmp_path, env=env).stdout.split()
@@ -52,3 +52,4 @@ def test_an_installed_wheel_finds_its_model_and_samples(tmp_path):
     run = read_run(tmp_path / "run.mcap")
     assert run.complete and len(run.steps) == 5
     assert Path(run.metadata["model"]) == Path(where[1]) and run.metadata["arch"] == "cgdf"
+    assert Path(run.metadata["evaluator"]).is_relative_to(packages)  # the shipped evaluator

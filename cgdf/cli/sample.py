@@ -155,7 +155,8 @@ def _demo(args: argparse.Namespace) -> int:
 
 def print_summary(job: SampleJob, s: RunSummary, has_mesh: bool) -> None:
     """The closing lines of ``cgdf sample`` and ``cgdf demo``."""
-    print(f"{job.out}: {s.grasps} grasps in {s.steps} steps; kept (e < {s.threshold:.3g}) "
+    rule = s.kept_rule or f"e < {s.threshold:.3g}"
+    print(f"{job.out}: {s.grasps} grasps in {s.steps} step{'s' * (s.steps != 1)}; kept ({rule}) "
           f"{s.kept:.1%}")
     if s.on_target is not None:
         per = ", ".join(f"{k} {v:.1%}" for k, v in s.on_target_per_region.items())

@@ -11,7 +11,11 @@ import numpy as np
 
 from cgdf import kin
 from cgdf.grasp.centers import grasp_centers
+from cgdf.grasp.checks import check_grasps
 
+FAILED_GRASP_COST = 1e6
+"""Added to the cost of a grasp that fails the exact check, so it is a candidate only after
+every grasp that passes (ranking with a mesh)."""
 MAX_COMBINATIONS = 200_000
 """Candidates per region are cut so that candidates^K stays below this."""
 
@@ -25,9 +29,10 @@ class ArmSet:
     """Sum of the arms' full-object energies e′ at k_min."""
     fc_closed: bool | None = None
     """Friction-cone force closure of all 2K jaw contacts (when ranked by force closure; a set
-    whose jaws miss the object is not closed)."""
+    whose jaws miss the object or whose grippers collide is not closed)."""
     fc_epsilon: float | None = None
-    """Its Ferrari–Canny ε (a non-positive margin when not closed, -inf when the jaws miss)."""
+    """Its Ferrari–Canny ε (a non-positive margin when not closed, -inf when the jaws miss or a
+    gripper collides)."""
     score: float | None = None
     """What ``score_sets`` gave it (when ranked by a scorer such as the grasp evaluator)."""
 
@@ -44,7 +49,9 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     default) are combined, and valid sets are ordered by their summed cost. A set is valid when
     no two of its grippers intersect and their grasp centers are at least ``min_distance``
     apart. A shortlist of the best can then be re-ranked: with a ``mesh``, by the friction-cone
-    ε of their jaw contacts (sets whose jaws miss count as failures); with ``score_sets``
+    ε of their jaw contacts (sets whose jaws miss count as failures), the candidates then being
+    the grasps that pass the exact single-grasp check first (energy orders each group); with
+    ``score_sets``
     (poses ``(S, K, 4, 4)`` → scores ``(S,)``, higher is better), by its scores; the summed cost
     breaks ties. A single region gives one-arm sets.
     """
@@ -55,6 +62,10 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     energy = np.asarray(energy, dtype=np.float64)
     k_arms, g = energy.shape
     usable = np.ones_like(energy, dtype=bool) if usable is None else np.asarray(usable, bool)
+    if cost is None and mesh is not None:
+        flat = poses.reshape(-1, 4, 4)
+        passed = check_grasps(mesh, flat, gripper=gripper, mu=mu).success.reshape(energy.shape)
+        cost = energy + np.where(passed, 0.0, FAILED_GRASP_COST)
     cost = energy if cost is None else np.asarray(cost, dtype=np.float64)
     if cost.shape != energy.shape:
         raise ValueError(f"cost: expected shape {energy.shape} (the energies'), got {cost.shape}")
@@ -121,7 +132,8 @@ def _rank_by_force_closure(sets: list[ArmSet], hand: kin.Gripper, mesh: kin.Mesh
     all_poses = np.concatenate([s.object_from_grasp for s in sets])
     jaws = hand.contacts(mesh, all_poses)
     k = sets[0].object_from_grasp.shape[0]
-    ok = jaws.ok.reshape(len(sets), k).all(axis=1)
+    free = ~hand.in_collision(mesh, all_poses).reshape(len(sets), k).any(axis=1)
+    ok = jaws.ok.reshape(len(sets), k).all(axis=1) & free  # a colliding set fails, as in FC
     points = jaws.points.reshape(len(sets), 2 * k, 3)
     normals = jaws.normals.reshape(len(sets), 2 * k, 3)
     eps = np.full(len(sets), -np.inf)

@@ -80,6 +80,8 @@ class RunSummary:
     best_set: list[int] | None = None
     sets_force_closed: float | None = None
     """Share of the arm sets in friction-cone force closure (when ranked by it)."""
+    kept_rule: str | None = None
+    """What "kept" means when it is not ``e < threshold`` (a VCGS run: the evaluator's odds)."""
     best_set_success: float | None = None
     """The grasp evaluator's success probability of the best set (when ranked by it)."""
 

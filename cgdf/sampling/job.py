@@ -115,10 +115,10 @@ class SampleJob:
 
     @property
     def evaluator_path(self) -> Path | None:
-        """The evaluator checkpoint the job reads, if it reads one."""
-        if not self.uses_evaluator:
-            return None
-        return Path(self.evaluator) if self.evaluator is not None else DEFAULT_EVALUATOR
+        """The evaluator checkpoint the job reads, if it reads one (a named one always is)."""
+        if self.evaluator is not None:
+            return Path(self.evaluator)
+        return DEFAULT_EVALUATOR if self.uses_evaluator else None
 
     @property
     def samples_path(self) -> Path:
@@ -201,7 +201,7 @@ class _ProgressSink:
 
 def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     """Runs one sampling job on ``inp`` and writes ``job.out`` and ``job.samples_path``."""
-    from cgdf.model.checkpoint import load_model, model_hash
+    from cgdf.model.checkpoint import checkpoint_arch, load_model, read_checkpoint
     from cgdf.runlog.mcap_log import McapRunLog
     from cgdf.runlog.rerun_log import RerunRunLog
     from cgdf.sampling.output import write_samples
@@ -212,6 +212,8 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
                   {"the sampled file": job.input_path, "--model": job.model,
                    "--region-file": job.regions.file, "--evaluator": job.evaluator_path},
                   overwrite=job.overwrite)
+    if checkpoint_arch(read_checkpoint(job.model)) == "vcgs":
+        return _run_vcgs_job(job, inp)
     model, meta = load_model(job.model)
     evaluator = None
     if job.evaluator_path is not None:
@@ -229,14 +231,8 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
                            evaluator_weight=job.evaluator_weight)
     if job.reject_collisions and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
-    metadata = {"input": inp.name, "model": str(job.model), "model_hash": model_hash(job.model),
-                "gripper": model.config.gripper, "arch": model.config.arch, "seed": job.seed,
-                "guidance": guidance, "regions": specs, "cgdf_version": cgdf.__version__,
-                "reject_collisions": job.reject_collisions, "has_mesh": inp.has_mesh,
-                "scale": job.scale, "rank": job.rank}
-    if evaluator is not None:
-        metadata.update(evaluator=str(job.evaluator_path),
-                        evaluator_hash=model_hash(job.evaluator_path))
+    metadata = _metadata(job, inp, model.config.gripper, model.config.arch, guidance, specs,
+                         job.evaluator_path)
     log = McapRunLog(job.out, marker_every=job.marker_every, overwrite=job.overwrite)
     rerun = job.rerun is not None or job.spawn
     sink = FanOut(log, RerunRunLog(job.rerun, spawn=job.spawn, marker_every=job.marker_every,
@@ -256,3 +252,57 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
                   cloud=inp.cloud, metadata=metadata, scale=job.scale,
                   mesh=(inp.vertices, inp.faces) if inp.has_mesh else None)
     return result.summary
+
+
+def _run_vcgs_job(job: SampleJob, inp: SampleInput) -> RunSummary:
+    """The job with a VCGS checkpoint: its grasps kept and ranked by the evaluator (the shipped
+    one unless ``job.evaluator`` names another)."""
+    from cgdf.evaluator import load_evaluator
+    from cgdf.model.vcgs import load_vcgs
+    from cgdf.runlog.mcap_log import McapRunLog
+    from cgdf.runlog.rerun_log import RerunRunLog
+    from cgdf.sampling.output import write_samples
+    from cgdf.sampling.vcgs_run import run_vcgs
+
+    if job.evaluator_weight > 0:
+        raise ValueError("--evaluator-guidance steers a diffusion's fit steps; a VCGS model "
+                         "draws its grasps in one step")
+    if job.regions.unconstrained:
+        raise ValueError("VCGS samples on target regions; --unconstrained needs a CGDF model")
+    if job.reject_collisions and not inp.has_mesh:
+        raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
+    model, _ = load_vcgs(job.model)
+    evaluator_path = job.evaluator_path or DEFAULT_EVALUATOR
+    evaluator, _ = load_evaluator(evaluator_path)
+    regions, names, specs = choose_regions(job.regions, inp, job.seed)
+    metadata = _metadata(job, inp, model.config.gripper, "vcgs", None, specs, evaluator_path)
+    log = McapRunLog(job.out, marker_every=job.marker_every, overwrite=job.overwrite)
+    rerun = job.rerun is not None or job.spawn
+    sink = FanOut(log, RerunRunLog(job.rerun, spawn=job.spawn, marker_every=job.marker_every,
+                                   overwrite=job.overwrite) if rerun else None)
+    arrays = (inp.vertices, inp.faces) if inp.has_mesh else None
+    try:
+        result = run_vcgs(model, inp.cloud, regions, n_grasps=job.n_grasps, evaluator=evaluator,
+                          seed=job.seed, sink=sink, mesh=inp.mesh(),
+                          reject_collisions=job.reject_collisions, region_names=names,
+                          metadata=metadata, rank_by=job.rank, mesh_arrays=arrays)
+    finally:
+        sink.close()
+    write_samples(job.samples_path, result, object_file=inp.name, regions=regions,
+                  cloud=inp.cloud, metadata=metadata, scale=job.scale, mesh=arrays)
+    return result.summary
+
+
+def _metadata(job: SampleJob, inp: SampleInput, gripper: str, arch: str, guidance: str | None,
+              specs: list[dict], evaluator: Path | None) -> dict:
+    """The run's metadata as the run log and the grasps file record it."""
+    from cgdf.model.checkpoint import model_hash
+
+    metadata = {"input": inp.name, "model": str(job.model), "model_hash": model_hash(job.model),
+                "gripper": gripper, "arch": arch, "seed": job.seed, "guidance": guidance,
+                "regions": specs, "cgdf_version": cgdf.__version__,
+                "reject_collisions": job.reject_collisions, "has_mesh": inp.has_mesh,
+                "scale": job.scale, "rank": job.rank}
+    if evaluator is not None:
+        metadata.update(evaluator=str(evaluator), evaluator_hash=model_hash(evaluator))
+    return metadata

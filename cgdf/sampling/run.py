@@ -51,15 +51,34 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
     gripper = model.config.gripper
     cloud = np.asarray(cloud, dtype=np.float64)
     names = region_names or [f"region_{i}" for i in range(len(regions))]
+    start_run(sink, {**(metadata or {}), "sampler": _config_dict(config), "threshold": threshold},
+              cloud, regions, names, gripper, mesh_arrays)
+    result = sample(model, cloud, regions, config, threshold=threshold, sink=sink,
+                    evaluator=evaluator)
+    return conclude(result, cloud, regions, names, gripper, sink=sink, mesh=mesh,
+                    reject_collisions=reject_collisions, max_sets=max_sets, rank_by=rank_by,
+                    evaluator=evaluator)
+
+
+def start_run(sink, metadata: dict, cloud: np.ndarray, regions: list[np.ndarray],
+              names: list[str], gripper: str,
+              mesh_arrays: tuple[np.ndarray, np.ndarray] | None) -> None:
+    """Hands the run's static content to ``sink`` (if any)."""
     if sink is not None:
         sink.start(RunInfo(
-            metadata={**(metadata or {}), "sampler": _config_dict(config), "threshold": threshold},
-            cloud=cloud, regions=list(regions), region_names=names,
+            metadata=metadata, cloud=cloud, regions=list(regions), region_names=names,
             mesh_vertices=None if mesh_arrays is None else mesh_arrays[0],
             mesh_faces=None if mesh_arrays is None else mesh_arrays[1],
             gripper_segments=kin.Gripper.named(gripper).marker_segments()))
-    result = sample(model, cloud, regions, config, threshold=threshold, sink=sink,
-                    evaluator=evaluator)
+
+
+def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
+             names: list[str], gripper: str, *, sink=None, mesh: kin.Mesh | None = None,
+             reject_collisions: bool = False, max_sets: int = 10, rank_by: str = "energy",
+             evaluator: GraspEvaluator | None = None, kept_rule: str | None = None) -> RunOutput:
+    """What follows the sampling, whichever sampler it was: collisions on the mesh, TG, the
+    ranked arm sets, the summary (``kept_rule``: what "kept" means when not ``e < δ``), and the
+    run's end handed to ``sink``."""
     free = None
     if mesh is not None:
         flat = result.object_from_grasp.reshape(-1, 4, 4)
@@ -76,6 +95,7 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
                     **(_evaluator_ranking(evaluator, cloud, result.object_from_grasp)
                        if rank_by == "evaluator" else {}))
     summary = _summary(result, free, target, sets, reject_collisions, names)
+    summary.kept_rule = kept_rule
     if sink is not None:
         k = result.object_from_grasp.shape[0]
         sink.finish(RunEnd(

@@ -15,17 +15,18 @@ SLAB = (0.3, 0.2, 0.04)
 """Extents (m): thin enough in z for the jaws (85 mm) to close across."""
 
 
-def edge_grasps(rng: np.random.Generator, n: int, *, depth=(0.01, 0.03), tilt=0.0) -> np.ndarray:
-    """``n`` grasps closing across the slab's thickness from its four edges: the closing axis
-    along z (turned by ``tilt`` rad about the approach), approaching inward, the grasp center
-    ``depth`` (m) in from the edge."""
+def edge_grasps(rng: np.random.Generator, n: int, *, depth=(0.01, 0.03), tilt=0.0,
+                edges=(0, 1, 2, 3)) -> np.ndarray:
+    """``n`` grasps closing across the slab's thickness from its ``edges`` (-y, +y, -x, +x
+    faces' edges): the closing axis along z (turned by ``tilt`` rad about the approach),
+    approaching inward, the grasp center ``depth`` (m) in from the edge."""
     hand = kin.Gripper.named("da2")
     poses = np.tile(np.eye(4), (n, 1, 1))
     half = np.array(SLAB) / 2
     for i in range(n):
-        edge = rng.integers(4)
-        inward = [np.array([0, -1.0, 0]), np.array([0, 1.0, 0]), np.array([-1.0, 0, 0]),
-                  np.array([1.0, 0, 0])][edge]
+        edge = edges[rng.integers(len(edges))]
+        inward = [np.array([0, 1.0, 0]), np.array([0, -1.0, 0]), np.array([1.0, 0, 0]),
+                  np.array([-1.0, 0, 0])][edge]
         along = np.abs(np.cross(inward, [0, 0, 1.0]))
         d = rng.uniform(*depth)
         center = -inward * (half[:2] @ np.abs(inward[:2])) + inward * d \
@@ -84,7 +85,7 @@ def slab_evaluator(slab_labels, tmp_path_factory):
     from cgdf.train.evaluator_config import EvaluatorTrainConfig
 
     out = tmp_path_factory.mktemp("slab_evaluator")
-    config = EvaluatorTrainConfig(steps=500, batch_objects=2, grasps_per_object=64,
-                                  pairs_per_object=8, lr=3e-3, eval_every=250)
+    config = EvaluatorTrainConfig(steps=500, batch_objects=2, grasps_per_object=96,
+                                  pairs_per_object=16, lr=3e-3, eval_every=250)
     return train_evaluator(slab_labels / "train", out, val=slab_labels / "val", config=config,
                            progress=False)

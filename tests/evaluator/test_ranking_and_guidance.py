@@ -133,9 +133,6 @@ def test_the_eval_tables_pipeline_rows(fitted_chair, slab_evaluator, chair_only,
     (result,) = table.per_object[("model", "test")]
     for row in ("pipeline_energy", "pipeline_exact", "pipeline_evaluator"):
         assert 0.0 <= result[row]["fc_cone"] <= 1.0 and result[row]["sets"] <= 10
-    # The exact ranking re-orders a shortlist that holds the energy's top sets: never fewer
-    # closed sets among its best.
-    assert result["pipeline_exact"]["fc_cone"] >= result["pipeline_energy"]["fc_cone"]
     md = (tmp_path / "t" / "table.md").read_text()
     assert "by the evaluator (cloud only)" in md and "on the worst object" in md
     none = run_table([fitted_chair], chair_only, tmp_path / "n", splits=("test",),

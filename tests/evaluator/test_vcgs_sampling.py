@@ -1,0 +1,76 @@
+"""``cgdf sample`` with a VCGS checkpoint: many draws per region, the evaluator keeps the best and
+ranks the arm sets, and the run log has the CGDF sampler's layout (one step), so `cgdf eval` and
+`cgdf-explore` read it beside a CGDF run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cgdf.cli import main
+from cgdf.evaluator import grasp_log_success, load_evaluator
+from cgdf.model.vcgs import load_vcgs
+from cgdf.runlog.mcap_log import read_run
+from cgdf.sampling.vcgs_run import KEEP_THRESHOLD, run_vcgs
+from cgdf.train.vcgs import VcgsTrainer
+from cgdf.train.vcgs_config import VcgsTrainConfig
+from tests.model.conftest import VCGS_TINY, chair_regions  # noqa: F401
+
+
+@pytest.fixture(scope="module")
+def vcgs_chair(chair_only, chair_regions, tmp_path_factory):  # noqa: F811
+    config = VcgsTrainConfig(steps=40, batch_objects=1, regions_per_object=4,
+                             grasps_per_region=16, cloud_points=256, lr=3e-3, warmup_steps=5,
+                             val_every=10**6, checkpoint_every=10**6, seed=1)
+    out = tmp_path_factory.mktemp("vcgs_chair")
+    VcgsTrainer(chair_only, out, VCGS_TINY, config, regions=chair_regions).run(progress=False)
+    return out / "model.pt"
+
+
+def test_the_evaluator_keeps_the_best_of_the_draws(vcgs_chair, slab_evaluator, chair_only):
+    from cgdf.sampling.inputs import load_input
+
+    model, _ = load_vcgs(vcgs_chair)
+    evaluator, _ = load_evaluator(slab_evaluator)
+    inp = load_input(chair_only / "grasps" / "chair_000000.h5")
+    regions = [np.arange(0, 100), np.arange(500, 600)]
+    one = run_vcgs(model, inp.cloud, regions, n_grasps=8, evaluator=evaluator, draws=1)
+    best = run_vcgs(model, inp.cloud, regions, n_grasps=8, evaluator=evaluator, draws=6)
+    assert best.result.object_from_grasp.shape == (2, 8, 4, 4) and best.result.steps == 1
+    # The same first draws plus more: the kept eight score at least as well.
+    assert best.result.e_full.mean() <= one.result.e_full.mean() + 1e-9
+    score = -grasp_log_success(evaluator, inp.cloud, best.result.object_from_grasp)
+    assert np.allclose(score, best.result.e_full, atol=1e-5)
+    assert np.array_equal(best.result.kept, best.result.e_full < KEEP_THRESHOLD)
+    with pytest.raises(ValueError, match="no unconstrained mode"):
+        run_vcgs(model, inp.cloud, [], n_grasps=8, evaluator=evaluator)
+
+
+def test_a_vcgs_run_through_the_command_line_reads_like_a_cgdf_run(
+        vcgs_chair, fitted_chair, slab_evaluator, chair_only, tmp_path, capsys):
+    h5 = str(chair_only / "grasps" / "chair_000000.h5")
+    vcgs, cgdf = tmp_path / "vcgs.mcap", tmp_path / "cgdf.mcap"
+    assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--n-grasps", "12",
+                 "--evaluator", str(slab_evaluator), "--rank", "evaluator", "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "in 1 step;" in text and "the evaluator's P(success) >= 0.5" in text
+    log = read_run(vcgs)
+    assert log.complete and len(log.steps) == 1 and log.final.object_from_grasp.shape[:2] == (2, 12)
+    assert log.metadata["arch"] == "vcgs" and log.metadata["sampler"]["method"] == "vcgs"
+    assert main(["sample", h5, "--model", str(fitted_chair), "--out", str(cgdf), "--n-grasps",
+                 "12", "--steps", "3", "--fit-steps", "1", "--threshold", "1e9",
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["eval", str(vcgs), str(cgdf), "--metrics", "tg,se"]) == 0
+    table = capsys.readouterr().out
+    assert "arch=vcgs" in table and "arch=cgdf" in table
+    from explorer.cli import main as explore
+
+    assert explore(["diff", str(vcgs), str(cgdf)]) == 0
+    assert "arch" in capsys.readouterr().out
+    assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
+                 "--evaluator-guidance", "1", "--no-progress"]) == 2
+    assert "draws its grasps in one step" in capsys.readouterr().err
+    assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
+                 "--unconstrained", "--no-progress"]) == 2
+    assert "needs a CGDF model" in capsys.readouterr().err

@@ -1,0 +1,59 @@
+"""Arm-set assembly: candidates by cost, re-ranking by a scorer or by the mesh, whose candidates
+are the grasps that pass the exact check."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from cgdf import kin
+from cgdf.grasp import assemble, check_grasps
+from tests.evaluator.conftest import SLAB, edge_grasps
+
+
+@pytest.fixture(scope="module")
+def slab_regions():
+    """Two regions' grasps on the slab's long edges: 6 good ones and 6 colliding ones each, the
+    colliding ones given the lower energies."""
+    rng = np.random.default_rng(0)
+    mesh = kin.Mesh.from_trimesh(trimesh.creation.box(extents=SLAB))
+    poses = np.stack([np.concatenate([edge_grasps(rng, 6, edges=(side,)),
+                                      edge_grasps(rng, 6, depth=(0.075, 0.1), edges=(side,))])
+                      for side in (0, 1)])  # one region on each long edge
+    energy = np.tile(np.r_[np.linspace(-5, -4, 6), np.linspace(-9, -8, 6)], (2, 1))
+    return mesh, poses, energy
+
+
+def test_with_a_mesh_the_candidates_are_the_grasps_that_pass(slab_regions):
+    mesh, poses, energy = slab_regions
+    passed = check_grasps(mesh, poses.reshape(-1, 4, 4)).success.reshape(2, 12)
+    assert passed[:, :6].all() and not passed[:, 6:].any()
+    by_energy = assemble(poses, energy, max_sets=5)
+    assert by_energy and all(g >= 6 for s in by_energy for g in s.grasps)  # low energy, colliding
+    by_mesh = assemble(poses, energy, max_sets=5, mesh=mesh)
+    assert by_mesh and all(g < 6 for g in by_mesh[0].grasps) and by_mesh[0].fc_closed
+    for s in by_mesh:  # a set with a colliding arm is never closed
+        assert s.fc_closed == (all(g < 6 for g in s.grasps) and s.fc_epsilon > 0)
+
+
+def test_a_cost_picks_the_candidates_and_a_scorer_orders_the_sets(slab_regions):
+    _, poses, energy = slab_regions
+    cost = -energy  # the highest energies first
+    sets = assemble(poses, energy, max_sets=5, cost=cost)
+    assert all(g < 6 for s in sets for g in s.grasps)
+
+    def spread(s: np.ndarray) -> np.ndarray:  # arms farther apart score higher
+        return np.linalg.norm(s[:, 0, :3, 3] - s[:, 1, :3, 3], axis=1)
+
+    ranked = assemble(poses, energy, max_sets=8, score_sets=spread)
+    scores = [s.score for s in ranked]
+    assert scores == sorted(scores, reverse=True)
+    assert scores[0] == pytest.approx(spread(ranked[0].object_from_grasp[None])[0])
+    with pytest.raises(ValueError, match="not both"):
+        assemble(poses, energy, mesh=kin.Mesh.from_trimesh(trimesh.creation.box()),
+                 score_sets=spread)
+    with pytest.raises(ValueError, match=r"cost: expected shape \(2, 12\)"):
+        assemble(poses, energy, cost=np.zeros(3))
+    with pytest.raises(ValueError, match=r"score_sets: expected \d+ scores, got shape \(2,\)"):
+        assemble(poses, energy, max_sets=8, score_sets=lambda s: np.zeros(2))
