@@ -27,3 +27,6 @@ BASELINE_MODEL = shipped("se3diff_small.pt")
 DEFAULT_EVALUATOR = shipped("evaluator_small.pt")
 """The small grasp evaluator, trained on the small CGDF model's own samples: the default of
 ``--rank evaluator``, ``--evaluator-guidance`` and ``cgdf eval table``'s pipeline row."""
+VCGS_MODEL = shipped("vcgs_small.pt")
+"""The small VCGS baseline (a constrained CVAE; ``cgdf sample --model`` it, ranked by the
+evaluator)."""

@@ -11,6 +11,9 @@ Beside the paper's protocol (raw samples, every sampled set) the pipeline's: the
 kept grasps assembled into the ten best arm sets (grippers apart, not intersecting), ranked by
 summed energy, by the grasp evaluator from the cloud alone, or by exact checks on the mesh, and
 the share of those sets in force closure (mean over objects, and the worst object).
+
+A VCGS checkpoint among the models gets the constrained rows and the pipeline rows only: its
+sampler draws four times the grasps per region and the evaluator keeps and ranks the best.
 Per-object results are written as JSON as they finish, so an interrupted table resumes where it
 stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
 ``distributions.png``.
@@ -39,12 +42,13 @@ from cgdf.sampling.regions import random_regions
 from cgdf.sim.scene import LiftConfig
 
 # The paper's Tables I and II (%, CD ×10⁴), printed beside ours for reference.
+PAPER_METHODS = ("cgdf", "se3diff", "vcgs")
 PAPER = {
     ("unconstrained", "fc"): {"cgdf": 43.51, "se3diff": 14.22},
     ("unconstrained", "gsr"): {"cgdf": 60.3, "se3diff": 46.2},
-    ("constrained", "fc"): {"cgdf": 44.8},
-    ("constrained", "gsr"): {"cgdf": 60.88},
-    ("constrained", "tg"): {"cgdf": 91.86},
+    ("constrained", "fc"): {"cgdf": 44.8, "vcgs": 3.96},
+    ("constrained", "gsr"): {"cgdf": 60.88, "vcgs": 43.36},
+    ("constrained", "tg"): {"cgdf": 91.86, "vcgs": 76.2},
     ("constrained", "se"): {"cgdf": 93.6},
     ("naive", "se"): {"cgdf": 37.4},
     ("reconstruction", "cd"): {"cgdf": 14.04, "se3diff": 60.21},
@@ -92,6 +96,37 @@ class TableConfig:
     """Arm sets per object the pipeline rows score."""
 
 
+def _object(path: str | os.PathLike, config: TableConfig, seed: int):
+    """An object's grasp file, exact mesh, cloud and random regions (the same for every model)."""
+    f = read_grasp_file(path)
+    if f.mesh is None:
+        raise ValueError(f"{path}: no mesh to evaluate against")
+    rng = np.random.default_rng(seed)
+    cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, config.cloud_points, rng)
+    return f, f.mesh.to_kin(), cloud, random_regions(cloud, config.regions, config.region_size,
+                                                     rng)
+
+
+def vcgs_object_metrics(model, path: str | os.PathLike, config: TableConfig, seed: int,
+                        evaluator) -> dict:
+    """One object's numbers for a VCGS model: its constrained run (draws kept and ranked by the
+    evaluator; TG, FC, GSR, SE) and the pipeline rows; it has no unconstrained or naive mode
+    and no SDF."""
+    from cgdf.sampling.vcgs_run import run_vcgs
+
+    f, mesh, cloud, regions = _object(path, config, seed)
+    gripper = model.config.gripper
+    result = run_vcgs(model, cloud, regions, n_grasps=config.n_grasps, evaluator=evaluator,
+                      seed=seed).result
+    run = RunGrasps(result.object_from_grasp, result.kept, cloud, regions,
+                    np.zeros((0, config.regions), int), mesh, gripper)
+    out = {"object": f.mesh.name,
+           "constrained": evaluate(run, ("tg", "fc", "gsr", "se"), mu=config.mu,
+                                   lift=config.lift, workers=config.workers)}
+    out.update(pipeline_metrics(result, cloud, mesh, gripper, evaluator, config))
+    return out
+
+
 def object_metrics(model, threshold: float, path: str | os.PathLike, config: TableConfig,
                    seed: int, evaluator=None) -> dict:
     """One object's numbers for one model (the protocol in the module docstring); the
@@ -99,14 +134,8 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     from cgdf.eval.reconstruction import NoSurfaceError, reconstruction_cd
     from cgdf.sampling.sampler import SamplerConfig, sample
 
-    f = read_grasp_file(path)
-    if f.mesh is None:
-        raise ValueError(f"{path}: no mesh to evaluate against")
+    f, mesh, cloud, regions = _object(path, config, seed)
     v, faces = f.mesh.vertices, f.mesh.faces
-    mesh = f.mesh.to_kin()
-    rng = np.random.default_rng(seed)
-    cloud, _ = sample_surface(v, faces, config.cloud_points, rng)
-    regions = random_regions(cloud, config.regions, config.region_size, rng)
     gripper = model.config.gripper
 
     samples = {}
@@ -189,8 +218,8 @@ def aggregate(per_object: list[dict]) -> dict:
         present = [v for v in values if v is not None]
         reduce = np.min if metric.endswith("_worst") else np.mean
         out[f"{setting}/{metric}"] = float(reduce(present)) if present else None
-    out["reconstruction/no_surface"] = sum(_value(r, "reconstruction", "cd") is None
-                                           for r in per_object)
+    out["reconstruction/no_surface"] = sum(  # a VCGS result has no reconstruction at all
+        "reconstruction" in r and _value(r, "reconstruction", "cd") is None for r in per_object)
     return out
 
 
@@ -213,8 +242,8 @@ class Table:
             n = means[(labels[0], split)]["objects"] if labels else 0
             lines += [f"### {split} ({n} objects)", "",
                       "| metric | setting | " + " | ".join(labels)
-                      + " | paper CGDF | paper SE3Diff |",
-                      "|---|---|" + "---|" * (len(labels) + 2)]
+                      + " | paper CGDF | paper SE3Diff | paper VCGS |",
+                      "|---|---|" + "---|" * (len(labels) + len(PAPER_METHODS))]
             for setting, metric, what in ROWS:
                 cells = []
                 for label in labels:
@@ -225,7 +254,7 @@ class Table:
                     if metric == "cd" and missing:
                         cells[-1] += f" ({missing} without a surface)"
                 paper = PAPER.get((setting, metric), {})
-                refs = [str(paper.get(a, "–")) for a in ("cgdf", "se3diff")]
+                refs = [str(paper.get(a, "–")) for a in PAPER_METHODS]
                 lines.append(f"| {what} | {setting} | " + " | ".join(cells + refs) + " |")
             untrusted = [means[(label, split)]["untrusted_meshes"] for label in labels]
             if any(untrusted):
@@ -252,7 +281,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     ``distributions.png`` under ``out``. ``evaluator`` (a checkpoint; ``None``: no evaluator
     row, and no guidance) ranks the pipeline's arm sets and guides if the config says so."""
     from cgdf.evaluator import load_evaluator
-    from cgdf.model.checkpoint import load_model, model_hash
+    from cgdf.model.checkpoint import model_hash
 
     if evaluator is None and config.evaluator_weight > 0:
         raise ValueError("evaluator guidance needs an evaluator")
@@ -264,14 +293,10 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     out = Path(out)
     loaded = {}
     for path in models:
-        model, meta = load_model(path)
         label = Path(path).stem
         if label in loaded:
             raise ValueError(f"models: two checkpoints are both named {label!r}")
-        threshold = meta.get("energy_threshold")
-        if threshold is None:
-            raise ValueError(f"{path}: the checkpoint has no energy threshold δ")
-        loaded[label] = (model, float(threshold), model_hash(path))
+        loaded[label] = (*_load_model(path, judge), model_hash(path))
     names = {s: split_names(data, s)[:max_objects] for s in splits}
     for s, n in names.items():
         if not n:
@@ -293,7 +318,9 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
                                    "object": identity, "evaluator": judge_hash},
                                   sort_keys=True, default=str)
         result = _cached(cache, settings_key, config.regions)
-        if result is None:
+        if result is None and threshold is None:  # VCGS
+            result = vcgs_object_metrics(model, source, config, config.seed + i, judge)
+        elif result is None:
             result = object_metrics(model, threshold, source, config, seed=config.seed + i,
                                     evaluator=judge)
             cache.parent.mkdir(parents=True, exist_ok=True)
@@ -307,6 +334,25 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     (out / "table.json").write_text(json.dumps(table.to_json(), indent=1))
     plot_distributions(table, out / "distributions.png")
     return table
+
+
+def _load_model(path: str | os.PathLike, evaluator) -> tuple:
+    """``(model, δ)`` of a CGDF or SE3Diff checkpoint, ``(model, None)`` of a VCGS one (which
+    needs the evaluator)."""
+    from cgdf.model.checkpoint import checkpoint_arch, load_model, read_checkpoint
+
+    if checkpoint_arch(read_checkpoint(path)) == "vcgs":
+        from cgdf.model.vcgs import load_vcgs
+
+        if evaluator is None:
+            raise ValueError(f"{path}: a VCGS model keeps and ranks its grasps by the grasp "
+                             "evaluator; run the table with one")
+        return load_vcgs(path)[0], None
+    model, meta = load_model(path)
+    threshold = meta.get("energy_threshold")
+    if threshold is None:
+        raise ValueError(f"{path}: the checkpoint has no energy threshold δ")
+    return model, float(threshold)
 
 
 def _cached(path: Path, settings_key: str, arms: int) -> dict | None:
@@ -323,7 +369,8 @@ def _cached(path: Path, settings_key: str, arms: int) -> dict | None:
         return None
     result = doc.get("result")
     if not isinstance(result, dict) or any(
-            result.get(s, {}).get("gsr_arms", 2) != arms for s in ("unconstrained", "constrained")):
+            result[s].get("gsr_arms", 2) != arms for s in ("unconstrained", "constrained")
+            if s in result):
         return None
     return result
 

@@ -74,3 +74,29 @@ def test_a_vcgs_run_through_the_command_line_reads_like_a_cgdf_run(
     assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
                  "--unconstrained", "--no-progress"]) == 2
     assert "needs a CGDF model" in capsys.readouterr().err
+
+
+def test_the_eval_table_has_a_vcgs_column(vcgs_chair, fitted_chair, slab_evaluator, chair_only,
+                                          tmp_path):
+    import shutil
+
+    from cgdf.diffusion.schedule import LangevinSchedule
+    from cgdf.eval.table import TableConfig, run_table
+
+    vcgs = shutil.copy(vcgs_chair, tmp_path / "vcgs.pt")  # a label of its own beside "model"
+    config = TableConfig(n_grasps=6, schedule=LangevinSchedule(steps=3, fit_steps=1), workers=1)
+    table = run_table([fitted_chair, vcgs], chair_only, tmp_path / "t", splits=("test",),
+                      config=config, progress=False, evaluator=slab_evaluator)
+    assert table.models == {"model": "cgdf", "vcgs": "vcgs"}
+    (result,) = table.per_object[("vcgs", "test")]
+    assert {"object", "constrained", "pipeline_evaluator"} <= set(result)
+    assert "unconstrained" not in result and "reconstruction" not in result
+    assert 0 <= result["constrained"]["tg"] <= 1 and result["constrained"]["gsr_pairs"] == 6
+    means = table.means()[("vcgs", "test")]
+    assert means["unconstrained/fc"] is None and means["reconstruction/no_surface"] == 0
+    assert means["constrained/tg"] == result["constrained"]["tg"]
+    md = (tmp_path / "t" / "table.md").read_text()
+    assert "paper VCGS" in md and "76.2" in md
+    with pytest.raises(ValueError, match="ranks its grasps by the grasp evaluator"):
+        run_table([vcgs], chair_only, tmp_path / "u", splits=("test",), config=config,
+                  progress=False, evaluator=None)
