@@ -1,7 +1,8 @@
 """Sampling benchmarks: 300 part-guided grasps on a procedural chair with the shipped small model,
 with and without the full per-step log, with the grasp evaluator guiding the fit steps and
-ranking the arm sets, and the same workload on the paper-size architecture (random weights, our
-code) as the reference.
+ranking the arm sets, the VCGS baseline's sampler (four draws per kept grasp, kept and ranked by
+the evaluator) on the same regions, and the same workload on the paper-size architecture (random
+weights, our code) as the reference.
 
 Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT] [--no-paper]``.
 Goals on the 2-core machine: <= 15 s for 300 grasps with logging, logging overhead <= 10 %.
@@ -22,8 +23,10 @@ from cgdf.model import GraspEnergyModel, preset
 from cgdf.objects import make_procedural
 from cgdf.runlog.mcap_log import McapRunLog
 from cgdf.sampling.inputs import from_object
-from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
+from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL, VCGS_MODEL
 from cgdf.evaluator import load_evaluator
+from cgdf.model.vcgs import load_vcgs
+from cgdf.sampling.vcgs_run import run_vcgs
 from cgdf.sampling.regions import random_regions
 from cgdf.sampling.run import run
 from cgdf.sampling.sampler import SamplerConfig
@@ -49,6 +52,7 @@ def main() -> None:
     parser.add_argument("--n-grasps", type=int, default=300, help="grasps in all (two regions)")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved runs per variant")
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
+    parser.add_argument("--vcgs", default=str(VCGS_MODEL), help="VCGS checkpoint")
     parser.add_argument("--evaluator-guidance", type=float, default=1.0,
                         help="λ of the evaluator variant")
     parser.add_argument("--no-paper", action="store_true",
@@ -81,6 +85,16 @@ def main() -> None:
         print(f"  with the log, evaluator guidance (λ {args.evaluator_guidance}) and ranking "
               f"{judged:6.2f} s   {judged / logged:.2f}x the logged run   "
               f"goal 15 s -> {15 / judged:.1f}x")
+        vcgs, _ = load_vcgs(args.vcgs)
+        times = []
+        for _ in range(args.repeats):
+            t = time.perf_counter()
+            run_vcgs(vcgs, inp.cloud, regions, n_grasps=per_region, evaluator=evaluator,
+                     mesh=inp.mesh())
+            times.append(time.perf_counter() - t)
+        v = float(np.median(times))
+        print(f"  VCGS ({Path(args.vcgs).name}, 4 draws per grasp, evaluator ranking) "
+              f"{v:6.2f} s   CGDF logged / VCGS {logged / v:5.1f}x")
         if args.no_paper:
             return
         torch.manual_seed(0)

@@ -318,11 +318,12 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
                                    "object": identity, "evaluator": judge_hash},
                                   sort_keys=True, default=str)
         result = _cached(cache, settings_key, config.regions)
-        if result is None and threshold is None:  # VCGS
-            result = vcgs_object_metrics(model, source, config, config.seed + i, judge)
-        elif result is None:
-            result = object_metrics(model, threshold, source, config, seed=config.seed + i,
-                                    evaluator=judge)
+        if result is None:
+            if threshold is None:  # VCGS
+                result = vcgs_object_metrics(model, source, config, config.seed + i, judge)
+            else:
+                result = object_metrics(model, threshold, source, config, seed=config.seed + i,
+                                        evaluator=judge)
             cache.parent.mkdir(parents=True, exist_ok=True)
             tmp = cache.with_suffix(".tmp")
             tmp.write_text(json.dumps({"settings": settings_key, "result": result}))

@@ -97,6 +97,10 @@ def test_the_eval_table_has_a_vcgs_column(vcgs_chair, fitted_chair, slab_evaluat
     assert means["constrained/tg"] == result["constrained"]["tg"]
     md = (tmp_path / "t" / "table.md").read_text()
     assert "paper VCGS" in md and "76.2" in md
+    assert (tmp_path / "t" / "objects" / "vcgs" / "test" / "chair_000000.json").is_file()
+    alone = run_table([vcgs], chair_only, tmp_path / "v", splits=("test",), config=config,
+                      progress=False, evaluator=slab_evaluator)  # the table of VCGS alone
+    assert alone.per_object[("vcgs", "test")] == [result]
     with pytest.raises(ValueError, match="ranks its grasps by the grasp evaluator"):
         run_table([vcgs], chair_only, tmp_path / "u", splits=("test",), config=config,
                   progress=False, evaluator=None)
