@@ -73,7 +73,7 @@ def main() -> None:
                  timed(model, inp, regions, per_region, log, evaluator,
                        args.evaluator_guidance)[0])
                 for _ in range(args.repeats)]
-        bare = float(np.median([b for b, _ in runs]))
+        bare = float(np.median([b for b, _, _ in runs]))
         logged = float(np.median([t for _, (t, _), _ in runs]))
         judged = float(np.median([t for _, _, t in runs]))
         size = runs[-1][1][1]
