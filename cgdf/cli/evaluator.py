@@ -38,6 +38,8 @@ def register(sub) -> None:
     label.add_argument("--split", default="train", help="dataset split to label")
     label.add_argument("--max-objects", type=int, default=None, help="first N objects")
     label.add_argument("--workers", type=int, default=1, help="parallel processes")
+    label.add_argument("--overwrite", action="store_true",
+                       help="redo objects labelled with other settings (else refused)")
     s = defaults(LabelSettings)
     label.add_argument("--part-grasps", type=int, default=s["part_grasps"],
                        help="part-guided grasps per region and object")
@@ -71,7 +73,7 @@ def _label(args: argparse.Namespace) -> int:
     settings = LabelSettings(part_grasps=args.part_grasps, free_grasps=args.free_grasps)
     files = make_labels(args.model, args.data, args.out, split=args.split, settings=settings,
                         seed=args.seed, workers=args.workers, max_objects=args.max_objects,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress, overwrite=args.overwrite)
     print(f"{args.out}: labels of {len(files)} objects (split {args.split}, generator "
           f"{args.model})")
     print(f"next: cgdf evaluator train --labels {args.out} --out RUN")

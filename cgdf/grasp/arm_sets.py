@@ -48,12 +48,12 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     region the ``candidates`` of lowest ``cost`` (``(K, G)``, lower is better; the energy by
     default) are combined, and valid sets are ordered by their summed cost. A set is valid when
     no two of its grippers intersect and their grasp centers are at least ``min_distance``
-    apart. A shortlist of the best can then be re-ranked: with a ``mesh``, by the friction-cone
-    ε of their jaw contacts (sets whose jaws miss count as failures), the candidates then being
-    the grasps that pass the exact single-grasp check first (energy orders each group); with
-    ``score_sets``
-    (poses ``(S, K, 4, 4)`` → scores ``(S,)``, higher is better), by its scores; the summed cost
-    breaks ties. A single region gives one-arm sets.
+    apart. A shortlist of the best (20 × ``max_sets``) can then be re-ranked: with a ``mesh``,
+    by the friction-cone ε of their jaw contacts (sets whose jaws miss or whose grippers collide
+    count as failures), the candidates then being the grasps that pass the exact single-grasp
+    check first (energy orders each group); with ``score_sets`` (poses ``(S, K, 4, 4)`` →
+    scores ``(S,)``, higher is better), by its scores. The summed cost breaks ties. A single
+    region gives one-arm sets.
     """
     if mesh is not None and score_sets is not None:
         raise ValueError("arm sets are re-ranked by the mesh's force closure or by a scorer, "

@@ -24,8 +24,6 @@ from cgdf.sampling.inputs import SampleInput
 from cgdf.sampling.part_names import match_part
 from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, select
 
-
-
 RANKINGS = ("energy", "force_closure", "evaluator")
 """How arm sets are ranked: summed energy, the mesh's force closure, or the grasp evaluator."""
 

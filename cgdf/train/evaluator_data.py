@@ -188,9 +188,14 @@ def _settings_of(path: Path) -> str | None:
 def make_labels(model_path: str | os.PathLike, data: str | os.PathLike, out: str | os.PathLike,
                 *, split: str = "train", settings: LabelSettings = LabelSettings(), seed: int = 0,
                 workers: int = 1, max_objects: int | None = None,
-                progress: bool = True) -> list[Path]:
+                progress: bool = True, overwrite: bool = False) -> list[Path]:
     """Labels the generator's samples on every object of ``split`` under ``out/labels``
-    (resuming: objects whose file holds the same settings are skipped); returns the files."""
+    (resuming: objects whose file holds the same settings are skipped); returns the files.
+
+    Raises:
+        ValueError: ``out`` holds labels made with other settings (or another generator) and
+            ``overwrite`` is false.
+    """
     from cgdf.model.checkpoint import model_hash
 
     names = split_names(data, split)[:max_objects]
@@ -200,10 +205,16 @@ def make_labels(model_path: str | os.PathLike, data: str | os.PathLike, out: str
     root.mkdir(parents=True, exist_ok=True)
     key = json.dumps({**asdict(settings), "model": model_hash(model_path), "seed": seed},
                      sort_keys=True)
+    found = {n: _settings_of(root / f"{n}.h5") for n in names}
+    other = [n for n, k in found.items() if k is not None and k != key]
+    if other and not overwrite:
+        raise ValueError(f"{out}: {len(other)} objects' labels were made with other settings or "
+                         f"another generator (e.g. {other[0]}); pass --overwrite to redo them, "
+                         "or label into another directory")
+    todo = [(n, root / f"{n}.h5") for n, k in found.items() if k != key]
     (Path(out) / "labels.json").write_text(json.dumps(
         {"model": str(model_path), "data": str(data), "split": split, "settings": json.loads(key)},
         indent=1))
-    todo = [(n, root / f"{n}.h5") for n in names if _settings_of(root / f"{n}.h5") != key]
     jobs = [(str(model_path), str(Path(data) / "grasps" / f"{n}.h5"), str(p), settings,
              derive_seed(seed, n), key) for n, p in todo]
     for _ in track(_run(jobs, workers), "labelling", total=len(jobs), enabled=progress):

@@ -98,6 +98,10 @@ def test_label_then_train_commands_resume_and_record_their_lineage(fitted_chair,
     stamps = [f.stat().st_mtime_ns for f in files]
     assert main(args) == 0  # resumed: nothing to redo
     assert [f.stat().st_mtime_ns for f in files] == stamps
+    other = [a if a != "3" else "4" for a in args]  # --part-grasps 4
+    assert main(other) == 2
+    assert "made with other settings" in capsys.readouterr().err
+    assert [f.stat().st_mtime_ns for f in files] == stamps  # nothing redone or lost
     from cgdf.train.evaluator_data import read_labels
 
     one = read_labels(files[0])
