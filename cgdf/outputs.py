@@ -7,6 +7,7 @@ leaves its ``.partial`` (a run log up to its last step) and never a half-file un
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 from pathlib import Path
 
@@ -107,3 +108,12 @@ def _same_file(a: Path, b: Path) -> bool:
         return os.path.samefile(a, b)
     except OSError:
         return False
+
+
+def write_json(path: str | os.PathLike, doc) -> None:
+    """Writes ``doc`` as indented JSON under a temporary name unique to this process, then
+    renames it into place: a reader (or a second writer) never sees half a file."""
+    path = Path(path)
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.part")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, path)

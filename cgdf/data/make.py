@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from cgdf.data.labelling import LabelConfig, config_dict
+from cgdf.outputs import write_json
 from cgdf.progress import ProgressBar
 
 SPLIT_FRACTIONS = {"train": 0.8, "val": 0.1, "test": 0.1}
@@ -310,7 +311,7 @@ def make_dataset(
         settings = {**recorded, **{k: v for k, v in settings.items() if v is not None}}
     doc = {"settings": settings, "objects": len(specs), "config": config_dict(config),
            "seed": seed, "workers": workers, "overwrite": overwrite, "finished": False}
-    _write_json(root / "make.json", doc)
+    write_json(root / "make.json", doc)
     with ProgressBar("labelling", len(specs), completed=len(results), enabled=progress) as bar:
         for result in _run(todo, str(root), config, workers):
             results.append(result)
@@ -323,7 +324,7 @@ def make_dataset(
             bar.update(advance=1, status=f"{result.name}: {result.status}")
     _rewrite_rejections(root, results)
     write_split(root, holdout=holdout, seed=seed)
-    _write_json(root / "make.json", {**doc, "finished": True,
+    write_json(root / "make.json", {**doc, "finished": True,
                                      "results": [asdict(r) for r in results]})
     return results
 
@@ -341,11 +342,6 @@ def _recorded_settings(root: Path) -> tuple[dict | None, bool]:
         return None, False
     return {"config": doc["config"], "seed": doc.get("seed")}, False
 
-
-def _write_json(path: Path, doc) -> None:
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.part")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
 
 
 def shard(specs: list[ObjectSpec], index: int, count: int) -> list[ObjectSpec]:

@@ -13,7 +13,6 @@ samples against the rate of all of them.
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -25,6 +24,7 @@ from torch.nn.functional import binary_cross_entropy_with_logits as bce
 from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, save_evaluator
 from cgdf.grasp import random_rotations
 from cgdf.objects.surface import sample_surface
+from cgdf.outputs import write_json
 from cgdf.progress import ProgressBar
 from cgdf.train.evaluator_config import EvaluatorTrainConfig
 from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels
@@ -174,16 +174,11 @@ def train_evaluator(labels: str | Path, out: str | Path, *, val: str | Path | No
                 history.append(record)
                 save_evaluator(path, evaluator, extra={**lineage, "step": step,
                                                         "history": history})
-                _write_json(out / "history.json", history)
+                write_json(out / "history.json", history)
             if timed_out:
                 break
     return path
 
-
-def _write_json(path: Path, doc) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
 
 
 def _label_settings(root: str | Path) -> dict | None:

@@ -28,6 +28,7 @@ from cgdf.data.grasp_file import read_grasp_file
 from cgdf.data.make import derive_seed, init_worker, split_names
 from cgdf.grasp import arm_set_force_closure, check_grasps, quaternion_matrices
 from cgdf.objects.surface import sample_surface
+from cgdf.outputs import write_json
 from cgdf.progress import track
 from cgdf.sampling.regions import random_regions
 from cgdf.train.evaluator_config import LabelSettings
@@ -212,9 +213,8 @@ def make_labels(model_path: str | os.PathLike, data: str | os.PathLike, out: str
                          f"another generator (e.g. {other[0]}); pass --overwrite to redo them, "
                          "or label into another directory")
     todo = [(n, root / f"{n}.h5") for n, k in found.items() if k != key]
-    (Path(out) / "labels.json").write_text(json.dumps(
-        {"model": str(model_path), "data": str(data), "split": split, "settings": json.loads(key)},
-        indent=1))
+    write_json(Path(out) / "labels.json", {"model": str(model_path), "data": str(data),
+                                            "split": split, "settings": json.loads(key)})
     jobs = [(str(model_path), str(Path(data) / "grasps" / f"{n}.h5"), str(p), settings,
              derive_seed(seed, n), key) for n, p in todo]
     for _ in track(_run(jobs, workers), "labelling", total=len(jobs), enabled=progress):

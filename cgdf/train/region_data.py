@@ -29,6 +29,7 @@ from cgdf.data.grasp_file import GraspFile, GraspFileError, read_grasp_file
 from cgdf.data.make import derive_seed
 from cgdf.grasp import grasp_centers
 from cgdf.objects.surface import sample_surface
+from cgdf.outputs import write_json
 from cgdf.progress import ProgressBar
 from cgdf.sampling.regions import random_regions
 from cgdf.train.region_file import ObjectRegions, read_region_attrs, write_region_file
@@ -161,12 +162,12 @@ def make_regions(dataset: str | os.PathLike, out: str | os.PathLike | None = Non
         raise ValueError(_refusal(target, f"{len(stale)} region files (e.g. {stale[0][0]}) ",
                                   sorted({d for _, ds in stale for d in ds})))
     target.mkdir(parents=True, exist_ok=True)
-    _write_json(target / "regions.json", doc)
+    write_json(target / "regions.json", doc)
     with ProgressBar("regions", len(names), completed=len(results), enabled=progress) as bar:
         for name in todo:
             results.append(_make_one(root, target, name, settings))
             bar.update(advance=1, status=f"{name}: {results[-1].status}")
-    _write_json(target / "regions.json", {**doc, "finished": True,
+    write_json(target / "regions.json", {**doc, "finished": True,
                                           "results": [asdict(r) for r in results]})
     return results
 
@@ -231,8 +232,3 @@ def _refusal(target: Path, what: str, differences: list[str]) -> str:
     return (f"{target}: {what}made otherwise ({', '.join(differences)}); write to a new --out "
             "directory, or pass --overwrite to redo every object")
 
-
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.part")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
