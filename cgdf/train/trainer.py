@@ -33,6 +33,14 @@ from cgdf.train.mining import NegativeMiner
 class NonFiniteTraining(ValueError):
     """A training step whose loss or gradient is NaN or infinite (training diverged)."""
 
+    @classmethod
+    def at(cls, step: int, losses: dict, grad_norm, optimizer) -> "NonFiniteTraining":
+        """The error for training step ``step``: its losses, gradient norm and learning rate."""
+        return cls(f"training step {step}: the loss or its gradient is not finite ("
+                   + ", ".join(f"{k} {v.item():.4g}" for k, v in losses.items())
+                   + f", gradient norm {grad_norm.item():.4g}); nothing of this step is kept "
+                   f"(lower --lr, now {optimizer.param_groups[0]['lr']:.3g})")
+
 
 def item_config(config: TrainConfig) -> ItemConfig:
     """What each training item holds (cloud, SDF samples, grasps and negatives)."""
@@ -262,11 +270,7 @@ class Trainer:
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
         # Every rank must agree to stop, or the others would wait in the next all-reduce.
         if self.dist.any(not (torch.isfinite(losses["total"]) and torch.isfinite(grad_norm))):
-            raise NonFiniteTraining(
-                f"training step {self.step}: the loss or its gradient is not finite ("
-                + ", ".join(f"{k} {v.item():.4g}" for k, v in losses.items())
-                + f", gradient norm {grad_norm.item():.4g}); nothing of this step is kept "
-                f"(lower --lr, now {self.optimizer.param_groups[0]['lr']:.3g})")
+            raise NonFiniteTraining.at(self.step, losses, grad_norm, self.optimizer)
         self.optimizer.step()
         self.scheduler.step()
         self.step += 1

@@ -127,11 +127,7 @@ class VcgsTrainer:
         losses["total"].backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.config.grad_clip)
         if not (torch.isfinite(losses["total"]) and torch.isfinite(grad_norm)):
-            raise NonFiniteTraining(
-                f"training step {self.step}: the loss or its gradient is not finite ("
-                + ", ".join(f"{k} {v.item():.4g}" for k, v in losses.items())
-                + f", gradient norm {grad_norm.item():.4g}); nothing of this step is kept "
-                f"(lower --lr, now {self.optimizer.param_groups[0]['lr']:.3g})")
+            raise NonFiniteTraining.at(self.step, losses, grad_norm, self.optimizer)
         self.optimizer.step()
         self.scheduler.step()
         self.step += 1
