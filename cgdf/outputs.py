@@ -111,9 +111,14 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def write_json(path: str | os.PathLike, doc) -> None:
-    """Writes ``doc`` as indented JSON under a temporary name unique to this process, then
-    renames it into place: a reader (or a second writer) never sees half a file."""
+    """Writes ``doc`` as indented JSON, atomically (:func:`write_text`)."""
+    write_text(path, json.dumps(doc, indent=1))
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Writes ``text`` under a temporary name unique to this process, then renames it into
+    place: a reader (or a second writer) never sees half a file."""
     path = Path(path)
     tmp = path.with_name(f"{path.name}.{os.getpid()}.part")
-    tmp.write_text(json.dumps(doc, indent=1))
+    tmp.write_text(text)
     os.replace(tmp, path)

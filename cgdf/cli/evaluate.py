@@ -9,8 +9,9 @@ from pathlib import Path
 
 from cgdf import kin
 from cgdf.cli.options import (add_command, defaults, lift_arguments, lift_from,
-                              progress_argument, schedule_arguments, schedule_from,
-                              seed_argument, start_argument, subcommands)
+                              progress_argument, reseed_arguments, reseed_from,
+                              schedule_arguments, schedule_from, seed_argument, start_argument,
+                              subcommands)
 from cgdf.eval.table import TableConfig
 from cgdf.outputs import check_outputs, require_suffix
 
@@ -70,6 +71,7 @@ def register(sub) -> None:
                        help="guide the constrained runs' fit steps by the evaluator (0: off)")
     start_argument(table)
     schedule_arguments(table)
+    reseed_arguments(table)
     _mu_argument(table)
     lift_arguments(table)
     seed_argument(table)
@@ -142,6 +144,7 @@ def _eval_table(args: argparse.Namespace) -> int:
         raise ValueError(f"--arms must be >= 2 (arm sets), got {args.arms}")
     config = TableConfig(n_grasps=args.n_grasps, schedule=schedule_from(args), start=args.start,
                          mu=args.mu, regions=args.arms, evaluator_weight=args.evaluator_guidance,
+                         reseed=reseed_from(args),
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
     if args.no_evaluator and args.evaluator is not None:
         raise ValueError("--evaluator and --no-evaluator: choose one")

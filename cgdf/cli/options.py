@@ -9,6 +9,7 @@ import os
 
 from cgdf.commandline import HelpFormatter, add_command, defaults, subcommands  # noqa: F401
 from cgdf.diffusion.schedule import LangevinSchedule
+from cgdf.sampling.reseed import SCORES, Reseeding
 from cgdf.sim.scene import LiftConfig
 
 
@@ -43,6 +44,35 @@ def schedule_from(args: argparse.Namespace) -> LangevinSchedule:
                          f"START END), got {' '.join(map(str, noise))}")
     return LangevinSchedule(steps=args.steps, fit_steps=args.fit_steps, fit_step=args.fit_step,
                             noise_start=noise[0], noise_end=noise[-1])
+
+
+def reseed_arguments(p: argparse.ArgumentParser) -> None:
+    """Re-seeding the worst grasps from the best between steps, for every command that
+    samples."""
+    d = Reseeding()
+    g = p.add_argument_group("re-seeding")
+    g.add_argument("--reseed", default="none", metavar="STEPS",
+                   help="after these outer steps (comma-separated, 0-based; e.g. 49,59,69 in "
+                        "the annealed stage), replace each region's worst grasps by jittered "
+                        "copies of its best; none: never")
+    g.add_argument("--reseed-keep", type=float, default=d.keep, metavar="SHARE",
+                   help="the share of each region's grasps a re-seeding keeps")
+    g.add_argument("--reseed-by", default=d.by, choices=SCORES,
+                   help="rank grasps by the grasp evaluator (from the cloud alone) or by the "
+                        "energy")
+
+
+def reseed_from(args: argparse.Namespace) -> Reseeding:
+    """The re-seeding of :func:`reseed_arguments`' options, checked."""
+    text = args.reseed.strip()
+    steps: tuple[int, ...] = ()
+    if text.lower() != "none":
+        try:
+            steps = tuple(int(t) for t in text.split(","))
+        except ValueError:
+            raise ValueError(f"--reseed takes comma-separated step numbers or none, got "
+                             f"{args.reseed!r}") from None
+    return Reseeding(at=steps, keep=args.reseed_keep, by=args.reseed_by)
 
 
 def lift_arguments(p: argparse.ArgumentParser) -> None:

@@ -6,8 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from cgdf.cli.options import (add_command, defaults, progress_argument, schedule_arguments,
-                              schedule_from, seed_argument, start_argument)
+from cgdf.cli.options import (add_command, defaults, progress_argument, reseed_arguments,
+                              reseed_from, schedule_arguments, schedule_from, seed_argument,
+                              start_argument)
 from cgdf.runlog.records import RunSummary
 from cgdf.sampling.job import RANKINGS, RegionRequest, SampleJob
 
@@ -78,6 +79,7 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
                    help="log gripper markers every N steps (exact state is logged every step)")
     start_argument(p)
     schedule_arguments(p)
+    reseed_arguments(p)
     seed_argument(p)
     progress_argument(p)
 
@@ -88,7 +90,7 @@ def _job(args: argparse.Namespace, out: Path, regions: RegionRequest, *, rerun: 
                      regions=regions, threshold=args.threshold,
                      reject_collisions=reject_collisions, rank=args.rank.replace("-", "_"),
                      evaluator=args.evaluator, evaluator_weight=args.evaluator_guidance,
-                     schedule=schedule_from(args), start=args.start,
+                     schedule=schedule_from(args), reseed=reseed_from(args), start=args.start,
                      marker_every=args.marker_every,
                      rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress,
                      input_path=Path(args.input) if getattr(args, "input", None) else None,

@@ -88,6 +88,17 @@ class GraspFile:
         return 0.5 * q["Force_closure"] + 0.4 * q["Dexterity"] + 0.1 * q["Torque_optimization"]
 
 
+def good_arm_indices(f: GraspFile, min_quality: float = 0.5) -> np.ndarray:
+    """Indices into ``f.transforms.reshape(-1, 4, 4)`` of the arms of pairs scoring at least
+    ``min_quality`` (:meth:`GraspFile.cgdf_quality`), one per distinct pose (the first)."""
+    arms = np.flatnonzero(np.repeat(f.cgdf_quality() >= min_quality, 2))
+    if len(arms) == 0:
+        return arms
+    poses = f.transforms.reshape(-1, 16)[arms]
+    _, first = np.unique(np.round(poses, 9), axis=0, return_index=True)
+    return arms[np.sort(first)]
+
+
 def write_grasp_file(
     path: str | os.PathLike, obj: ObjectMesh, labels: PairLabels, *,
     config: LabelConfig, seed: int, object_file: str, sign: dict | None = None,

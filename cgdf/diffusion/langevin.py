@@ -34,6 +34,9 @@ class StepState:
 EnergyFn = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
+AfterStep = Callable[[int, torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+
+
 class NonFiniteSampling(ValueError):
     """The sampler's update went NaN or infinite (a diverging energy or schedule)."""
 
@@ -62,9 +65,11 @@ def initial_grasps_around(cloud: torch.Tensor, n: int, generator: torch.Generato
 def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor, unit: float,
              schedule: LangevinSchedule = LangevinSchedule(),
              generator: torch.Generator | None = None,
-             on_step: Callable[[StepState], None] | None = None):
+             on_step: Callable[[StepState], None] | None = None,
+             after_step: AfterStep | None = None):
     """Runs the schedule from the given grasps; returns the final centers and rotations (the
-    caller evaluates what it needs there). ``on_step`` sees each outer step's starting state."""
+    caller evaluates what it needs there). ``on_step`` sees each outer step's starting state;
+    ``after_step(t, c, r)`` may replace the grasps once outer step ``t`` is done (re-seeding)."""
     c, r = centers.detach(), rotations.detach()
     for t, (k, step, noise) in enumerate(schedule.phases()):
         kk = torch.full(c.shape[:2], k, device=c.device)
@@ -83,5 +88,7 @@ def langevin(energy_fn: EnergyFn, centers: torch.Tensor, rotations: torch.Tensor
                     "steps before)")
             c = (c + unit * delta[..., :3]).detach()
             r = (so3_exp(delta[..., 3:]) @ r).detach()
+        if after_step is not None:
+            c, r = after_step(t, c, r)
     return c, r
 

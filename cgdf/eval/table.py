@@ -30,15 +30,17 @@ import numpy as np
 
 from cgdf import kin
 from cgdf.checkpoints import DEFAULT_EVALUATOR
-from cgdf.data.grasp_file import read_grasp_file
-from cgdf.objects.surface import sample_surface
+from cgdf.data.grasp_file import good_arm_indices, read_grasp_file
 from cgdf.data.make import split_names
 from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.eval.metrics import sample_efficiency
 from cgdf.eval.run_eval import RunGrasps, evaluate
-from cgdf.grasp import arm_set_force_closure, assemble
+from cgdf.grasp import arm_set_force_closure, assemble, target_grasps
+from cgdf.objects.surface import sample_surface
+from cgdf.outputs import write_json, write_text
 from cgdf.progress import track
 from cgdf.sampling.regions import random_regions
+from cgdf.sampling.reseed import Reseeding
 from cgdf.sim.scene import LiftConfig
 
 # The paper's Tables I and II (%, CD ×10⁴), printed beside ours for reference.
@@ -59,6 +61,8 @@ ROWS = [  # (setting, metric, what it is)
     ("unconstrained", "gsr", "GSR % (MuJoCo lift)"),
     ("unconstrained", "gsr_collision_free", "GSR % held from a collision-free start"),
     ("constrained", "fc", f"FC % (friction cone, μ {kin.FRICTION_MU}; colliding pairs fail)"),
+    ("constrained", "fc_graspable", "… on objects whose every region holds a good dataset arm"
+                                    " (objects)"),
     ("constrained", "fc_da2", "FC % (DA² estimator)"),
     ("constrained", "gsr", "GSR % (MuJoCo lift)"),
     ("constrained", "gsr_collision_free", "GSR % held from a collision-free start"),
@@ -92,6 +96,8 @@ class TableConfig:
     seed: int = 0
     evaluator_weight: float = 0.0
     """λ of the evaluator's guidance in the constrained runs' fit steps (0: none)."""
+    reseed: Reseeding = Reseeding()
+    """Re-seeding between steps, in every run (unconstrained, part-guided and naive alike)."""
     top_sets: int = 10
     """Arm sets per object the pipeline rows score."""
 
@@ -143,7 +149,7 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     def run(guidance: str, n: int):
         weight = config.evaluator_weight if guidance == "part" else 0.0
         cfg = SamplerConfig(n_grasps=n, guidance=guidance, schedule=config.schedule, seed=seed,
-                            start=config.start, evaluator_weight=weight)
+                            start=config.start, evaluator_weight=weight, reseed=config.reseed)
         result = samples[guidance] = sample(
             model, cloud, None if guidance == "none" else regions, cfg, threshold=threshold,
             evaluator=evaluator)
@@ -193,10 +199,27 @@ def pipeline_metrics(result, cloud: np.ndarray, mesh: kin.Mesh, gripper: str, ev
     return out
 
 
+def dataset_arms_on_regions(f, cloud: np.ndarray, regions: list[np.ndarray]) -> list[int]:
+    """How many of the dataset's good arms (of pairs with quality ≥ 0.5) aim at each region
+    (the TG test): a region with none is one the dataset's generator found no grasp on, so its
+    arm sets have no known way to close."""
+    arms = f.transforms.reshape(-1, 4, 4)[good_arm_indices(f)]
+    gripper = (f.attrs or {}).get("gripper", "da2")
+    return [int(target_grasps(arms, cloud[r], gripper=gripper).sum()) for r in regions]
+
+
+def graspable(result: dict) -> bool:
+    """Whether every region of the object holds a good dataset arm (unknown: not counted)."""
+    arms = result.get("dataset_arms")
+    return bool(arms) and all(a > 0 for a in arms)
+
+
 def _value(result: dict, setting: str, metric: str) -> float | None:
     r = result.get(setting, {})
     if metric in ("fc", "fc_worst"):
         return r.get("fc_cone")
+    if metric == "fc_graspable":
+        return r.get("fc_cone") if graspable(result) else None
     return r.get(metric)
 
 
@@ -218,6 +241,7 @@ def aggregate(per_object: list[dict]) -> dict:
         present = [v for v in values if v is not None]
         reduce = np.min if metric.endswith("_worst") else np.mean
         out[f"{setting}/{metric}"] = float(reduce(present)) if present else None
+    out["graspable_objects"] = sum(graspable(r) for r in per_object)
     out["reconstruction/no_surface"] = sum(  # a VCGS result has no reconstruction at all
         "reconstruction" in r and _value(r, "reconstruction", "cd") is None for r in per_object)
     return out
@@ -253,6 +277,8 @@ class Table:
                     missing = means[(label, split)]["reconstruction/no_surface"]
                     if metric == "cd" and missing:
                         cells[-1] += f" ({missing} without a surface)"
+                    if metric == "fc_graspable" and v is not None:
+                        cells[-1] += f" ({means[(label, split)]['graspable_objects']})"
                 paper = PAPER.get((setting, metric), {})
                 refs = [str(paper.get(a, "–")) for a in PAPER_METHODS]
                 lines.append(f"| {what} | {setting} | " + " | ".join(cells + refs) + " |")
@@ -285,6 +311,8 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
 
     if evaluator is None and config.evaluator_weight > 0:
         raise ValueError("evaluator guidance needs an evaluator")
+    if evaluator is None and config.reseed.needs_evaluator:
+        raise ValueError("re-seeding by the evaluator needs an evaluator")
     judge = None if evaluator is None else load_evaluator(evaluator)[0]
     judge_hash = None if evaluator is None else model_hash(evaluator)
 
@@ -308,6 +336,8 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     # Results do not depend on the number of worker processes; the settings, the model (its
     # bytes and δ) and the object's file all invalidate them.
     settings = {k: v for k, v in asdict(config).items() if k != "workers"}
+    if not config.reseed.at:  # results from before re-seeding existed stay valid
+        del settings["reseed"]
     for label, split, i, name in track(tasks, "eval table", enabled=progress):
         cache = out / "objects" / label / split / f"{name}.json"
         model, threshold, digest = loaded[label]
@@ -318,21 +348,24 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
                                    "object": identity, "evaluator": judge_hash},
                                   sort_keys=True, default=str)
         result = _cached(cache, settings_key, config.regions)
-        if result is None:
+        fresh = result is None
+        if fresh:
             if threshold is None:  # VCGS
                 result = vcgs_object_metrics(model, source, config, config.seed + i, judge)
             else:
                 result = object_metrics(model, threshold, source, config, seed=config.seed + i,
                                         evaluator=judge)
+        if "dataset_arms" not in result:  # results cached before it was counted get it too
+            f, _, cloud, regions = _object(source, config, config.seed + i)
+            result["dataset_arms"] = dataset_arms_on_regions(f, cloud, regions)
+        if fresh:
             cache.parent.mkdir(parents=True, exist_ok=True)
-            tmp = cache.with_suffix(".tmp")
-            tmp.write_text(json.dumps({"settings": settings_key, "result": result}))
-            os.replace(tmp, cache)
+            write_json(cache, {"settings": settings_key, "result": result})
         per_object[(label, split)].append(result)
     table = Table({label: m.config.arch for label, (m, _, _) in loaded.items()}, list(splits),
                   per_object)
-    (out / "table.md").write_text(table.markdown())
-    (out / "table.json").write_text(json.dumps(table.to_json(), indent=1))
+    write_text(out / "table.md", table.markdown())
+    write_json(out / "table.json", table.to_json())
     plot_distributions(table, out / "distributions.png")
     return table
 

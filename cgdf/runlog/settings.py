@@ -37,7 +37,8 @@ def run_settings(metadata: dict, *, regions: int | None = None,
             "rank": metadata.get("rank"),
             "evaluator": None if metadata.get("evaluator") is None
             else Path(str(metadata["evaluator"])).stem,
-            "evaluator_weight": sampler.get("evaluator_weight")}
+            "evaluator_weight": sampler.get("evaluator_weight"),
+            "reseed": _reseed(sampler.get("reseed"))}
 
 
 def differing(settings: Sequence[dict]) -> dict[str, list]:
@@ -83,6 +84,16 @@ def path_tails(paths: Sequence[str | os.PathLike]) -> list[str]:
         if len(set(tails)) == len(tails):
             return tails
     return [str(p) for p in paths]
+
+
+def _reseed(plan: dict | None) -> str | None:
+    """``none`` or ``49,59,69 keep 0.5 by evaluator``."""
+    if plan is None:
+        return None
+    if not plan.get("at"):
+        return "none"
+    steps = ",".join(str(t) for t in plan["at"])
+    return f"{steps} keep {plan.get('keep'):g} by {plan.get('by')}"
 
 
 def _noise(schedule: dict) -> str | None:

@@ -23,6 +23,7 @@ from cgdf.runlog.sink import FanOut
 from cgdf.sampling.inputs import SampleInput
 from cgdf.sampling.part_names import match_part
 from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, select
+from cgdf.sampling.reseed import Reseeding
 
 RANKINGS = ("energy", "force_closure", "evaluator")
 """How arm sets are ranked: summed energy, the mesh's force closure, or the grasp evaluator."""
@@ -71,11 +72,13 @@ class SampleJob:
     """Rank arm sets by summed energy, the force closure of their contacts (needs a mesh) or
     the grasp evaluator (the cloud alone)."""
     evaluator: Path | None = None
-    """The grasp evaluator's checkpoint (``None``: the shipped one), for ``rank="evaluator"``
-    and ``evaluator_weight``."""
+    """The grasp evaluator's checkpoint (``None``: the shipped one), for ``rank="evaluator"``,
+    ``evaluator_weight`` and re-seeding by the evaluator."""
     evaluator_weight: float = 0.0
     """λ of the evaluator's guidance in the fit steps (0: none)."""
     schedule: LangevinSchedule = field(default_factory=LangevinSchedule)
+    reseed: Reseeding = field(default_factory=Reseeding)
+    """Re-seeding the worst grasps from the best between steps (default: never)."""
     start: str = "region"
     """Start in each region's box (``region``) or the object's (``object``, the paper's)."""
     marker_every: int = 1
@@ -109,7 +112,8 @@ class SampleJob:
 
     @property
     def uses_evaluator(self) -> bool:
-        return self.rank == "evaluator" or self.evaluator_weight > 0
+        return (self.rank == "evaluator" or self.evaluator_weight > 0
+                or self.reseed.needs_evaluator)
 
     @property
     def evaluator_path(self) -> Path | None:
@@ -226,7 +230,7 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     guidance = "none" if not regions else job.guidance
     config = SamplerConfig(n_grasps=job.n_grasps, guidance=guidance, schedule=job.schedule,
                            seed=job.seed, start=job.start,
-                           evaluator_weight=job.evaluator_weight)
+                           evaluator_weight=job.evaluator_weight, reseed=job.reseed)
     if job.reject_collisions and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
     metadata = _metadata(job, inp, model.config.gripper, model.config.arch, guidance, specs,
@@ -262,9 +266,9 @@ def _run_vcgs_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     from cgdf.sampling.output import write_samples
     from cgdf.sampling.vcgs_run import run_vcgs
 
-    if job.evaluator_weight > 0:
-        raise ValueError("--evaluator-guidance steers a diffusion's fit steps; a VCGS model "
-                         "draws its grasps in one step")
+    if job.evaluator_weight > 0 or job.reseed.at:
+        raise ValueError("--evaluator-guidance and --reseed act between a diffusion's steps; a "
+                         "VCGS model draws its grasps in one step")
     if job.regions.unconstrained:
         raise ValueError("VCGS samples on target regions; --unconstrained needs a CGDF model")
     if job.reject_collisions and not inp.has_mesh:

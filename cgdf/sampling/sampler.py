@@ -38,6 +38,7 @@ from cgdf.evaluator.network import success_log_prob
 from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
 from cgdf.model.noise import K_MIN, sigma
 from cgdf.runlog.records import StepRecord
+from cgdf.sampling.reseed import Reseeding, reseed
 
 GUIDANCES = ("none", "part", "naive")
 STARTS = ("region", "object")
@@ -58,6 +59,8 @@ class SamplerConfig:
     evaluator_weight: float = 0.0
     """λ of the evaluator's −log P(success) in the fit steps' energy (0: no evaluator guidance;
     above 0 the sampler needs an evaluator)."""
+    reseed: Reseeding = Reseeding()
+    """Re-seeding each region's worst grasps from its best between steps (default: never)."""
 
     def __post_init__(self) -> None:
         if self.guidance not in GUIDANCES:
@@ -66,6 +69,10 @@ class SamplerConfig:
             raise ValueError(f"start: expected one of {STARTS}, got {self.start!r}")
         if self.n_grasps < 1:
             raise ValueError(f"n_grasps must be >= 1, got {self.n_grasps}")
+        last = self.schedule.steps + self.schedule.fit_steps - 1
+        if any(t >= last for t in self.reseed.at):  # the last step has none after it to settle
+            raise ValueError(f"re-seeding: steps must lie before the schedule's last ({last}), "
+                             f"got {list(self.reseed.at)}")
         if not (np.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"evaluator_weight must be a finite number >= 0, got "
                              f"{self.evaluator_weight}")
@@ -112,14 +119,21 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
         c0, r0 = initial_grasps_around(cloud_t.expand(r_count, -1, -1), config.n_grasps, g,
                                        config.margin)
     energy = _GuidedEnergy(model, full, parts, config.guidance)
-    if config.evaluator_weight > 0:
+    if config.evaluator_weight > 0 or config.reseed.needs_evaluator:
         energy.add_evaluator(evaluator, cloud_t, config.evaluator_weight)
 
     def on_step(state: StepState) -> None:
         if sink is not None:
             sink.step(energy.record(state))
 
-    c, r = langevin(energy, c0, r0, model.config.translation_unit, config.schedule, g, on_step)
+    def after_step(t: int, c: torch.Tensor, r: torch.Tensor):
+        plan = config.reseed
+        if t not in plan.at:
+            return c, r
+        return reseed(c, r, energy.score(c, r, plan.by), plan.keep, g)
+
+    c, r = langevin(energy, c0, r0, model.config.translation_unit, config.schedule, g, on_step,
+                    after_step)
     k = torch.full(c.shape[:2], K_MIN)
     e_full, e_part = energy.both(c, r, k)
     kept = e_full < threshold
@@ -150,7 +164,8 @@ class _GuidedEnergy:
 
     def add_evaluator(self, evaluator: GraspEvaluator, cloud: torch.Tensor,
                       weight: float) -> None:
-        """Adds ``weight · (−log P(success))`` to the steering energy in the fit steps."""
+        """Adds ``weight · (−log P(success))`` to the steering energy in the fit steps (none at
+        weight 0, where the evaluator only scores grasps for re-seeding)."""
         self.evaluator, self.eval_weight = evaluator, weight
         self.eval_cloud = cloud.expand(self.full.center.shape[0], -1, -1)
 
@@ -158,6 +173,17 @@ class _GuidedEnergy:
         poses = center_rotation_to_pose(c, r, self.model.grasp_center)
         emb = self.evaluator.embed(self.eval_cloud, poses)
         return -success_log_prob(self.evaluator.grasp_logits(emb))
+
+    def score(self, c: torch.Tensor, r: torch.Tensor, by: str) -> torch.Tensor:
+        """``(R, G)`` grasp scores for re-seeding, lower is better: the evaluator's
+        −log P(success) or the steering energy at ``k_min``."""
+        with torch.no_grad():
+            if by == "evaluator":
+                return self._evaluator_cost(c, r)
+            e_full, e_part = self._branches(c, r, torch.full(c.shape[:2], K_MIN))
+        if self.guidance == "part":
+            return torch.maximum(e_full, e_part)
+        return e_part if self.guidance == "naive" else e_full
 
     def _branches(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
         """``(e′, e″)`` (``e″`` is NaN without regions); with regions both in one batch."""
@@ -185,7 +211,7 @@ class _GuidedEnergy:
             else:
                 e = e_part if self.guidance == "naive" else e_full
             # The fit steps run at k_min (in float32); the last annealed step is far above.
-            if self.evaluator is not None and float(k.max()) < 2 * K_MIN:
+            if self.eval_weight > 0 and float(k.max()) < 2 * K_MIN:
                 e = e + self.eval_weight * self._evaluator_cost(cv, rv)
             return e
 
@@ -208,6 +234,8 @@ def _check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
                      config: SamplerConfig) -> None:
     if config.evaluator_weight > 0 and evaluator is None:
         raise ValueError("evaluator guidance (evaluator_weight > 0) needs an evaluator")
+    if config.reseed.needs_evaluator and evaluator is None:
+        raise ValueError("re-seeding by the evaluator needs an evaluator")
     if evaluator is not None and evaluator.config.gripper != model.config.gripper:
         raise ValueError(f"the evaluator judges the {evaluator.config.gripper!r} gripper, the "
                          f"model samples for {model.config.gripper!r}")

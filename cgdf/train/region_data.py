@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cgdf.data.grasp_file import GraspFile, GraspFileError, read_grasp_file
+from cgdf.data.grasp_file import GraspFile, GraspFileError, good_arm_indices, read_grasp_file
 from cgdf.data.make import derive_seed
 from cgdf.grasp import grasp_centers
 from cgdf.objects.surface import sample_surface
@@ -46,17 +46,6 @@ class RegionResult:
     regions: int = 0
     dropped: int = 0
     reason: str = ""
-
-
-def good_arm_indices(f: GraspFile, min_quality: float) -> np.ndarray:
-    """Indices into ``f.transforms.reshape(-1, 4, 4)`` of the arms of pairs scoring at least
-    ``min_quality``, one per distinct pose (the first)."""
-    arms = np.flatnonzero(np.repeat(f.cgdf_quality() >= min_quality, 2))
-    if len(arms) == 0:
-        return arms
-    poses = f.transforms.reshape(-1, 16)[arms]
-    _, first = np.unique(np.round(poses, 9), axis=0, return_index=True)
-    return arms[np.sort(first)]
 
 
 def draw_regions(cloud: np.ndarray, settings: RegionSettings,

@@ -8,7 +8,8 @@ from dataclasses import replace
 import pytest
 
 from cgdf.diffusion.schedule import LangevinSchedule
-from cgdf.eval.table import TableConfig, aggregate, run_table
+from cgdf.eval.table import TableConfig, aggregate, dataset_arms_on_regions, run_table
+from cgdf.sampling.reseed import Reseeding
 
 QUICK = TableConfig(n_grasps=4, schedule=LangevinSchedule(steps=2, fit_steps=1), workers=1)
 
@@ -33,6 +34,12 @@ def test_the_table_runs_and_resumes_by_object(fitted_chair, chair_only, tmp_path
     other = run_table([fitted_chair], chair_only, out, splits=("test",),
                       config=replace(QUICK, seed=1), progress=False)
     assert other.means()[("model", "test")]["constrained/tg"] != 0.123  # new settings: rerun
+    reseeded = run_table([fitted_chair], chair_only, out, splits=("test",),
+                         config=replace(QUICK, reseed=Reseeding(at=(1,), by="energy")),
+                         progress=False)
+    assert reseeded.means()[("model", "test")]["constrained/tg"] != 0.123
+    (arms,) = [r["dataset_arms"] for r in reseeded.per_object[("model", "test")]]
+    assert len(arms) == 2 and all(a > 0 for a in arms)  # the chair's good arms reach both
     assert json.loads((out / "table.json").read_text())["models"] == {"model": "cgdf"}
 
 
@@ -66,6 +73,27 @@ def test_bad_table_inputs(fitted_chair, chair_only, tmp_path, capsys):
                   progress=False)
     with pytest.raises(ValueError, match="split 'test_category' has no objects"):
         run_table([fitted_chair], chair_only, tmp_path, config=QUICK, progress=False)
+
+
+def test_fc_on_graspable_objects_leaves_out_regions_without_a_dataset_arm(chair_only):
+    import numpy as np
+
+    from cgdf.data.grasp_file import read_grasp_file
+    from cgdf.objects.surface import sample_surface
+
+    f = read_grasp_file(chair_only / "grasps" / "chair_000000.h5")
+    cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, 200, np.random.default_rng(0))
+    away = cloud[:20] + np.array([2.0, 0.0, 0.0])  # 2 m from the chair: no grasp reaches it
+    both = np.concatenate([cloud, away])
+    near, far = np.arange(200), np.arange(200, 220)
+    assert dataset_arms_on_regions(f, both, [near, far])[1] == 0
+    assert dataset_arms_on_regions(f, both, [near, far])[0] > 0
+    means = aggregate([{"constrained": {"fc_cone": 0.2}, "dataset_arms": [3, 0]},
+                       {"constrained": {"fc_cone": 0.6}, "dataset_arms": [2, 5]},
+                       {"constrained": {"fc_cone": 0.1}}])  # cached before it was counted
+    assert means["constrained/fc_graspable"] == pytest.approx(0.6)
+    assert means["graspable_objects"] == 1
+    assert means["constrained/fc"] == pytest.approx(0.3)
 
 
 def test_objects_whose_mesh_fails_the_sign_audit_are_left_out_of_the_means():

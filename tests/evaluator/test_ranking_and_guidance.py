@@ -85,6 +85,43 @@ def test_rank_evaluator_and_guidance_through_the_command_line(fitted_chair, slab
     assert "no such checkpoint" in capsys.readouterr().err
 
 
+def test_reseeding_by_the_evaluator_raises_its_success_and_is_logged(fitted_chair,
+                                                                     slab_evaluator, chair,
+                                                                     chair_only, tmp_path,
+                                                                     capsys):
+    from cgdf.cli import main
+    from cgdf.runlog.settings import run_settings
+    from cgdf.sampling.reseed import Reseeding
+
+    model, _ = load_model(fitted_chair)
+    evaluator, _ = load_evaluator(slab_evaluator)
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(0))
+    config = SamplerConfig(n_grasps=32, schedule=SHORT, seed=2)
+    plain = sample(model, chair.cloud, regions, config, threshold=1e9)
+    seeded = sample(model, chair.cloud, regions, replace(config, reseed=Reseeding(at=(5, 8))),
+                    threshold=1e9, evaluator=evaluator)
+    before = grasp_log_success(evaluator, chair.cloud, plain.object_from_grasp)
+    after = grasp_log_success(evaluator, chair.cloud, seeded.object_from_grasp)
+    assert np.median(after) > np.median(before)
+
+    out = tmp_path / "run.mcap"
+    common = ["sample", str(chair_only / "grasps" / "chair_000000.h5"), "--model",
+              str(fitted_chair), "--out", str(out), "--n-grasps", "8", "--steps", "4",
+              "--fit-steps", "2", "--threshold", "1e9", "--no-progress", "--evaluator",
+              str(slab_evaluator)]
+    assert main(common + ["--reseed", "1,3", "--reseed-keep", "0.25"]) == 0
+    capsys.readouterr()
+    log = read_run(out)
+    assert log.metadata["sampler"]["reseed"] == {"at": [1, 3], "keep": 0.25, "by": "evaluator"}
+    assert log.metadata["evaluator"] == str(slab_evaluator)
+    assert run_settings(log.metadata)["reseed"] == "1,3 keep 0.25 by evaluator"
+    for flags, message in ((["--reseed", "1,x"], "--reseed takes comma-separated step numbers"),
+                           (["--reseed", "5"], "steps must lie before the schedule's last (5)"),
+                           (["--reseed", "1", "--reseed-keep", "0"], "keeps a share in (0, 1]")):
+        assert main(common + ["--overwrite"] + flags) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_label_then_train_commands_resume_and_record_their_lineage(fitted_chair, tiny_data,
                                                                    tmp_path, capsys):
     from cgdf.cli import main
