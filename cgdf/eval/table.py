@@ -123,7 +123,7 @@ def vcgs_object_metrics(model, path: str | os.PathLike, config: TableConfig, see
     out = {"object": f.mesh.name,
            "constrained": evaluate(run, ("tg", "fc", "gsr", "se"), mu=config.mu,
                                    lift=config.lift, workers=config.workers)}
-    out.update(pipeline_metrics(result, cloud, mesh, gripper, evaluator, config))
+    out.update(pipeline_metrics(result, cloud, regions, mesh, gripper, evaluator, config))
     return out
 
 
@@ -161,7 +161,8 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
                                      ("fc", "gsr", "se"), **kw),
            "constrained": evaluate(run("part", config.n_grasps), ("tg", "fc", "gsr", "se"), **kw),
            "naive": {"se": sample_efficiency(run("naive", config.n_grasps).kept)}}
-    out.update(pipeline_metrics(samples["part"], cloud, mesh, gripper, evaluator, config))
+    out.update(pipeline_metrics(samples["part"], cloud, regions, mesh, gripper, evaluator,
+                                config))
     try:
         out["reconstruction"] = {"cd": reconstruction_cd(model, v, faces, seed=seed)}
     except NoSurfaceError:  # the SDF never crosses zero: no surface to compare
@@ -169,17 +170,16 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     return out
 
 
-def pipeline_metrics(result, cloud: np.ndarray, mesh: kin.Mesh, gripper: str, evaluator,
-                     config: TableConfig) -> dict:
+def pipeline_metrics(result, cloud: np.ndarray, regions: list[np.ndarray], mesh: kin.Mesh,
+                     gripper: str, evaluator, config: TableConfig) -> dict:
     """The pipeline rows of one object: the top arm sets of a part-guided run's kept grasps by
     each ranking, and the share of them in force closure (no valid set: 0, a failure)."""
-    from cgdf.evaluator import grasp_log_success, set_log_success
+    from cgdf.sampling.run import evaluator_ranking
 
     rankings = {"pipeline_energy": {}, "pipeline_exact": {"mesh": mesh}}
     if evaluator is not None:
-        rankings["pipeline_evaluator"] = {
-            "cost": -grasp_log_success(evaluator, cloud, result.object_from_grasp),
-            "score_sets": lambda sets: set_log_success(evaluator, cloud, sets)}
+        rankings["pipeline_evaluator"] = evaluator_ranking(evaluator, cloud,
+                                                           result.object_from_grasp, regions)
     out = {}
     for name, how in rankings.items():
         sets = assemble(result.object_from_grasp, result.e_full, result.kept, gripper=gripper,

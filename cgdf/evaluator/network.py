@@ -89,7 +89,8 @@ class GraspEvaluator(nn.Module):
     def local_features(self, cloud: torch.Tensor, poses: torch.Tensor,
                        region: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, G, local_points, F)`` point features of grasps ``poses (B, G, 4, 4)`` on
-        ``cloud (B, N, 3)`` (``region (B, N)``: in-region flags, when the config reads them)."""
+        ``cloud (B, N, 3)``. ``region``: in-region flags of the cloud's points when the config
+        reads them, ``(B, N)`` for all grasps or ``(B, G, N)`` for each grasp its own."""
         if self.config.region_bit and region is None:
             raise ValueError("this evaluator reads target regions: pass the region mask")
         rot, trans = poses[..., :3, :3], poses[..., :3, 3]
@@ -108,7 +109,11 @@ class GraspEvaluator(nn.Module):
             - self.grasp_center
         feats = [offset / self.scale, offset.norm(dim=-1, keepdim=True) / self.scale]
         if self.config.region_bit:
-            flags = region.to(cloud.dtype)[:, None].expand(-1, poses.shape[1], -1)
+            flags = region.to(cloud.dtype)
+            flags = flags[:, None].expand(-1, g, -1) if flags.ndim == 2 else flags
+            if flags.shape != (b, g, n):
+                raise ValueError(f"region: expected shape ({b}, {n}) or ({b}, {g}, {n}), got "
+                                 f"{tuple(region.shape)}")
             feats.append(torch.gather(flags, 2, nearest).unsqueeze(-1))
         return torch.cat(feats, dim=-1)
 
@@ -142,21 +147,31 @@ def success_log_prob(logits: torch.Tensor) -> torch.Tensor:
     return logsigmoid(-logits[..., 0]) + logsigmoid(logits[..., 2])
 
 
-def _cloud_tensor(evaluator: GraspEvaluator, cloud, region_mask) -> tuple:
+def _cloud_tensor(evaluator: GraspEvaluator, cloud, region_mask, arms: int | None = None
+                  ) -> tuple:
+    """The cloud ``(1, N, 3)`` and, for a region-bit evaluator, its flags: ``(1, N)`` from a
+    mask ``(N,)``, or with ``arms`` also ``(arms, N)`` (one mask per arm)."""
     c = torch.as_tensor(np.asarray(cloud, dtype=np.float32))
     if c.ndim != 2 or c.shape[1] != 3 or len(c) == 0:
         raise ValueError(f"cloud: expected shape (N, 3) with N > 0, got {tuple(c.shape)}")
-    region = None
-    if evaluator.config.region_bit:
-        if region_mask is None:
-            raise ValueError("this evaluator reads target regions: pass region_mask")
-        region = torch.as_tensor(np.asarray(region_mask, dtype=bool))[None]
-    return c[None], region
+    if not evaluator.config.region_bit:
+        return c[None], None
+    if region_mask is None:
+        raise ValueError("this evaluator reads target regions: pass region_mask")
+    mask = np.ascontiguousarray(region_mask, dtype=bool)
+    n = len(c)
+    shapes = [(n,)] + ([(arms, n)] if arms is not None else [])
+    if mask.shape not in shapes:
+        raise ValueError(f"region_mask: expected shape {' or '.join(map(str, shapes))} (the "
+                         f"cloud's points), got {mask.shape}")
+    region = torch.as_tensor(mask)
+    return c[None], region[None] if region.ndim == 1 else region
 
 
 def grasp_log_success(evaluator: GraspEvaluator, cloud, poses, region_mask=None, *,
                       batch: int = 1024) -> np.ndarray:
-    """log P(success) of every grasp ``poses (…, 4, 4)`` on ``cloud (N, 3)``, shape ``(…)``."""
+    """log P(success) of every grasp ``poses (…, 4, 4)`` on ``cloud (N, 3)``, shape ``(…)``
+    (``region_mask (N,)``: the target region, for an evaluator that reads it)."""
     p = np.asarray(poses, dtype=np.float32)
     shape = p.shape[:-2]
     flat = torch.as_tensor(p.reshape(-1, 4, 4))
@@ -170,20 +185,50 @@ def grasp_log_success(evaluator: GraspEvaluator, cloud, poses, region_mask=None,
     return values.double().numpy().reshape(shape)
 
 
+def region_masks(n_points: int, regions) -> np.ndarray:
+    """``(R, n_points)`` in-region flags of regions given as point indices."""
+    from cgdf.model.vcgs import region_mask
+
+    return np.stack([region_mask(n_points, np.asarray(r)) for r in regions]) if len(regions) \
+        else np.zeros((0, n_points), bool)
+
+
+def regions_log_success(evaluator: GraspEvaluator, cloud, poses, regions) -> np.ndarray:
+    """log P(success) ``(R, G)`` of grasps ``poses (R, G, 4, 4)`` whose row ``r`` was sampled
+    for region ``regions[r]`` (point indices into ``cloud``); an evaluator that reads regions
+    reads each row with its own region's flags."""
+    p = np.asarray(poses, dtype=np.float64)
+    if p.ndim != 4 or p.shape[2:] != (4, 4):
+        raise ValueError(f"poses: expected shape (R, G, 4, 4), got {p.shape}")
+    if not evaluator.config.region_bit:
+        return grasp_log_success(evaluator, cloud, p)
+    if len(regions) != len(p):
+        raise ValueError(f"regions: expected one per row of poses ({len(p)}), got "
+                         f"{len(regions)}")
+    masks = region_masks(len(cloud), regions)
+    return np.stack([grasp_log_success(evaluator, cloud, p[r], masks[r]) for r in range(len(p))])
+
+
 def set_log_success(evaluator: GraspEvaluator, cloud, sets, region_mask=None, *,
                     batch: int = 256) -> np.ndarray:
     """log P(success) of arm sets ``sets (S, K, 4, 4)``: every arm's grasp succeeds and the set
-    is in force closure, shape ``(S,)``."""
+    is in force closure, shape ``(S,)``. ``region_mask``, for an evaluator that reads regions:
+    ``(N,)`` for every arm, or ``(K, N)``, arm ``k``'s region in row ``k``."""
     s = np.asarray(sets, dtype=np.float32)
     if s.ndim != 4 or s.shape[2:] != (4, 4):
         raise ValueError(f"sets: expected shape (S, K, 4, 4), got {s.shape}")
-    c, region = _cloud_tensor(evaluator, cloud, region_mask)
+    k = s.shape[1]
+    c, region = _cloud_tensor(evaluator, cloud, region_mask, arms=k)
     out = []
     with torch.no_grad():
         for start in range(0, len(s), batch):
             block = torch.as_tensor(s[start:start + batch])
-            n, k = block.shape[:2]
-            emb = evaluator.embed(c, block.reshape(1, n * k, 4, 4), region).view(1, n, k, -1)
+            n = block.shape[0]
+            flags = None
+            if region is not None:  # each arm its own region's flags
+                flags = region.expand(k, -1)[None, None].expand(1, n, k, -1).reshape(
+                    1, n * k, -1)
+            emb = evaluator.embed(c, block.reshape(1, n * k, 4, 4), flags).view(1, n, k, -1)
             arms = success_log_prob(evaluator.grasp_logits(emb)).sum(dim=-1)
             closure = logsigmoid(evaluator.set_logit(emb, block[None], c))
             out.append((arms + closure)[0])

@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cgdf import kin
-from cgdf.evaluator import GraspEvaluator, grasp_log_success, set_log_success
+from cgdf.evaluator import GraspEvaluator, region_masks, regions_log_success, set_log_success
 from cgdf.grasp import ArmSet, assemble, target_grasps
 from cgdf.model import GraspEnergyModel
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary
@@ -92,7 +92,7 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
         usable &= free
     sets = assemble(result.object_from_grasp, result.e_full, usable, gripper=gripper,
                     max_sets=max_sets, mesh=mesh if rank_by == "force_closure" else None,
-                    **(_evaluator_ranking(evaluator, cloud, result.object_from_grasp)
+                    **(evaluator_ranking(evaluator, cloud, result.object_from_grasp, regions)
                        if rank_by == "evaluator" else {}))
     summary = _summary(result, free, target, sets, reject_collisions, names)
     summary.kept_rule = kept_rule
@@ -106,11 +106,23 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
     return RunOutput(result, free, target, sets, summary)
 
 
-def _evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.ndarray) -> dict:
+def evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.ndarray,
+                      regions: list[np.ndarray]) -> dict:
     """``assemble``'s arguments for ranking by the evaluator: each grasp's cost is its
-    −log P(success), each shortlisted set's score its log P(success) as a set."""
-    return {"cost": -grasp_log_success(evaluator, cloud, poses),
-            "score_sets": lambda sets: set_log_success(evaluator, cloud, sets)}
+    −log P(success), each shortlisted set's score its log P(success) as a set. An evaluator that
+    reads target regions reads grasp row ``r`` and arm ``r`` of a set with region ``r``.
+
+    Raises:
+        ValueError: the evaluator reads regions and there are none (unconstrained sampling).
+    """
+    masks = None
+    if evaluator.config.region_bit:
+        if not regions:
+            raise ValueError("this evaluator reads target regions (a VCGS evaluator); an "
+                             "unconstrained run has none: rank it with one that does not")
+        masks = region_masks(len(cloud), regions)
+    return {"cost": -regions_log_success(evaluator, cloud, poses, regions),
+            "score_sets": lambda sets: set_log_success(evaluator, cloud, sets, masks)}
 
 
 def _summary(result: SampleResult, free, target, sets, reject: bool,

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from cgdf.evaluator import GraspEvaluator, grasp_log_success
+from cgdf.evaluator import GraspEvaluator, grasp_log_success, region_masks
 from cgdf.model.vcgs import VcgsModel, sample_vcgs
 from cgdf.runlog.records import StepRecord
 from cgdf.sampling.run import RunOutput, conclude, start_run
@@ -30,7 +30,8 @@ def run_vcgs(model: VcgsModel, cloud: np.ndarray, regions: list[np.ndarray], *,
              mesh_arrays: tuple[np.ndarray, np.ndarray] | None = None) -> RunOutput:
     """Samples ``draws × n_grasps`` grasps per region, keeps the ``n_grasps`` the evaluator
     scores best, and ranks arm sets by ``rank_by`` (by default the evaluator; ``energy`` sums
-    the same −log P, ``force_closure`` needs ``mesh``).
+    the same −log P, ``force_closure`` needs ``mesh``). An evaluator with ``region_bit`` (VCGS's
+    own) judges each region's draws with that region's flags on the cloud.
 
     Raises:
         ValueError: no regions (VCGS is a constrained sampler), ``draws < 1``, a gripper the
@@ -51,10 +52,11 @@ def run_vcgs(model: VcgsModel, cloud: np.ndarray, regions: list[np.ndarray], *,
     start_run(sink, {**(metadata or {}), "sampler": {"method": "vcgs", "n_grasps": n_grasps,
                                                      "draws": draws, "seed": seed},
                      "threshold": KEEP_THRESHOLD}, cloud, regions, names, gripper, mesh_arrays)
+    masks = region_masks(len(cloud), regions)
     poses, cost = [], []
     for i, region in enumerate(regions):
         drawn = sample_vcgs(model, cloud, region, draws * n_grasps, seed=seed + i)
-        drawn_cost = -grasp_log_success(evaluator, cloud, drawn)
+        drawn_cost = -grasp_log_success(evaluator, cloud, drawn, masks[i])
         best = np.argsort(drawn_cost, kind="stable")[:n_grasps]
         poses.append(drawn[best])
         cost.append(drawn_cost[best])

@@ -104,3 +104,39 @@ def test_the_eval_table_has_a_vcgs_column(vcgs_chair, fitted_chair, slab_evaluat
     with pytest.raises(ValueError, match="ranks its grasps by the grasp evaluator"):
         run_table([vcgs], chair_only, tmp_path / "u", splits=("test",), config=config,
                   progress=False, evaluator=None)
+
+
+def test_a_region_bit_evaluator_judges_each_regions_draws_with_that_region(vcgs_chair,
+                                                                            chair_only):
+    import torch
+
+    from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, region_masks, set_log_success
+    from cgdf.sampling.inputs import load_input
+    from cgdf.sampling.run import evaluator_ranking
+
+    torch.manual_seed(0)
+    evaluator = GraspEvaluator(EvaluatorConfig(region_bit=True, local_points=16)).eval()
+    model, _ = load_vcgs(vcgs_chair)
+    inp = load_input(chair_only / "grasps" / "chair_000000.h5")
+    regions = [np.arange(0, 300), np.arange(500, 800)]
+    masks = region_masks(len(inp.cloud), regions)
+    out = run_vcgs(model, inp.cloud, regions, n_grasps=8, evaluator=evaluator, draws=2,
+                   rank_by="evaluator")
+    poses = out.result.object_from_grasp
+    for r, other in ((0, 1), (1, 0)):
+        own = -grasp_log_success(evaluator, inp.cloud, poses[r], masks[r])
+        assert np.allclose(out.result.e_full[r], own, atol=1e-5)
+        # Read with the other region's flags, the same grasps score otherwise.
+        assert not np.allclose(own, -grasp_log_success(evaluator, inp.cloud, poses[r],
+                                                       masks[other]), atol=1e-4)
+    # Arm sets are ranked with arm k read on region k.
+    ranking = evaluator_ranking(evaluator, inp.cloud, poses, regions)
+    assert np.allclose(ranking["cost"], out.result.e_full, atol=1e-5)
+    sets = poses[:, :4].transpose(1, 0, 2, 3)
+    scores = ranking["score_sets"](sets)
+    assert np.allclose(scores, set_log_success(evaluator, inp.cloud, sets, masks))
+    assert not np.allclose(scores, set_log_success(evaluator, inp.cloud, sets, masks[::-1]),
+                           atol=1e-4)
+    best = sets[:1]
+    with pytest.raises(ValueError, match=r"region_mask: expected shape \(\d+,\) or \(2, \d+\)"):
+        set_log_success(evaluator, inp.cloud, best, masks[:1])
