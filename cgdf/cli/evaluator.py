@@ -1,5 +1,6 @@
-"""``cgdf evaluator label`` (the generator's samples on a dataset, labelled by exact checks) and
-``cgdf evaluator train`` (the grasp evaluator on those labels)."""
+"""``cgdf evaluator label`` (the generator's samples on a dataset, or the dataset's own grasps on
+target regions with perturbed and random negatives, labelled by exact checks) and ``cgdf
+evaluator train`` (the grasp evaluator on those labels)."""
 
 from __future__ import annotations
 
@@ -9,9 +10,15 @@ from pathlib import Path
 
 from cgdf.checkpoints import DEFAULT_MODEL
 from cgdf.cli.options import add_command, defaults, progress_argument, seed_argument, subcommands
-from cgdf.train.evaluator_config import EvaluatorTrainConfig, LabelSettings
+from cgdf.train.evaluator_config import DatasetLabelSettings, EvaluatorTrainConfig, LabelSettings
 
 
+_DATASET_OPTIONS = (  # (DatasetLabelSettings field, help); defaults are the fields'
+    ("regions_per_object", "regions per object, from its region file"),
+    ("positives", "dataset grasps per region"),
+    ("perturbations", "perturbed copies per dataset grasp (the failing ones are kept)"),
+    ("random_grasps", "random poses per region"),
+)
 _TRAIN_OPTIONS = (  # (EvaluatorTrainConfig field, help); defaults are the fields'
     ("steps", "optimiser steps"),
     ("batch_objects", "objects per step"),
@@ -28,23 +35,37 @@ def register(sub) -> None:
     ev = add_command(sub, "evaluator", "the grasp evaluator: label a generator's samples with "
                                        "exact checks, then train on them")
     evsub = subcommands(ev, "evaluator_command")
-    label = add_command(evsub, "label", "sample with a generator on a dataset's objects and "
-                                        "label every grasp and pair by exact checks (resumable)")
+    label = add_command(evsub, "label", "label grasps and pairs on a dataset's objects by exact "
+                                        "checks: a generator's samples (CGDF's evaluator) or the "
+                                        "dataset's grasps on target regions with perturbed and "
+                                        "random negatives (VCGS's); resumable")
     label.add_argument("--data", required=True, help="dataset directory (`cgdf dataset make`)")
     label.add_argument("--out", required=True, type=Path,
                        help="labels directory (OUT/labels/<object>.h5, OUT/labels.json)")
-    label.add_argument("--model", type=Path, default=DEFAULT_MODEL,
-                       help="the generator whose samples are labelled")
+    label.add_argument("--source", choices=("generator", "dataset"), default="generator",
+                       help="what is labelled: the generator's samples, or the dataset's grasps "
+                            "on the regions of `cgdf dataset regions` (VCGS's way)")
     label.add_argument("--split", default="train", help="dataset split to label")
     label.add_argument("--max-objects", type=int, default=None, help="first N objects")
     label.add_argument("--workers", type=int, default=1, help="parallel processes")
     label.add_argument("--overwrite", action="store_true",
                        help="redo objects labelled with other settings (else refused)")
     s = defaults(LabelSettings)
-    label.add_argument("--part-grasps", type=int, default=s["part_grasps"],
-                       help="part-guided grasps per region and object")
-    label.add_argument("--free-grasps", type=int, default=s["free_grasps"],
-                       help="unconstrained grasps per object")
+    generator = label.add_argument_group("--source generator")
+    generator.add_argument("--model", type=Path, default=None,
+                           help="the generator whose samples are labelled (default: "
+                                f"{DEFAULT_MODEL.name})")
+    generator.add_argument("--part-grasps", type=int, default=None,
+                           help=f"part-guided grasps per region and object ({s['part_grasps']})")
+    generator.add_argument("--free-grasps", type=int, default=None,
+                           help=f"unconstrained grasps per object ({s['free_grasps']})")
+    d = defaults(DatasetLabelSettings)
+    dataset = label.add_argument_group("--source dataset")
+    dataset.add_argument("--regions", type=Path, default=None, metavar="DIR",
+                         help="region files (default DATA/regions, from `cgdf dataset regions`)")
+    for name, text in _DATASET_OPTIONS:
+        dataset.add_argument("--" + name.replace("_", "-"), type=int, default=None,
+                             help=f"{text} ({d[name]})")
     seed_argument(label)
     progress_argument(label)
     label.set_defaults(func=_label)
@@ -56,6 +77,9 @@ def register(sub) -> None:
                        help="run directory: evaluator.pt and history.json")
     train.add_argument("--overwrite", action="store_true",
                        help="replace an evaluator.pt already in OUT")
+    train.add_argument("--region-bit", action="store_true",
+                       help="the cloud's points carry whether they are in the grasp's target "
+                            "region (VCGS's evaluator; needs --source dataset labels)")
     t = defaults(EvaluatorTrainConfig)
     for name, text in _TRAIN_OPTIONS:
         train.add_argument("--" + name.replace("_", "-"), type=type(t[name]), default=t[name],
@@ -66,21 +90,45 @@ def register(sub) -> None:
 
 
 def _label(args: argparse.Namespace) -> int:
-    from cgdf.train.evaluator_data import make_labels
+    from cgdf.train.evaluator_data import make_dataset_labels, make_labels
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    settings = LabelSettings(part_grasps=args.part_grasps, free_grasps=args.free_grasps)
-    files = make_labels(args.model, args.data, args.out, split=args.split, settings=settings,
-                        seed=args.seed, workers=args.workers, max_objects=args.max_objects,
-                        progress=not args.no_progress, overwrite=args.overwrite)
-    print(f"{args.out}: labels of {len(files)} objects (split {args.split}, generator "
-          f"{args.model})")
-    print(f"next: cgdf evaluator train --labels {args.out} --out RUN")
+    generator_options = {"--model": args.model, "--part-grasps": args.part_grasps,
+                         "--free-grasps": args.free_grasps}
+    dataset_options = {"--regions": args.regions, **{
+        "--" + n.replace("_", "-"): getattr(args, n) for n, _ in _DATASET_OPTIONS}}
+    common = dict(split=args.split, seed=args.seed, workers=args.workers,
+                  max_objects=args.max_objects, progress=not args.no_progress,
+                  overwrite=args.overwrite)
+    if args.source == "generator":
+        _refuse(dataset_options, "--source dataset")
+        given = {k: v for k, v in (("part_grasps", args.part_grasps),
+                                   ("free_grasps", args.free_grasps)) if v is not None}
+        model = args.model or DEFAULT_MODEL
+        files = make_labels(model, args.data, args.out, settings=LabelSettings(**given),
+                            **common)
+        what = f"the generator {model}'s samples"
+    else:
+        _refuse(generator_options, "--source generator")
+        given = {n: getattr(args, n) for n, _ in _DATASET_OPTIONS if getattr(args, n) is not None}
+        files = make_dataset_labels(args.data, args.out, regions=args.regions,
+                                    settings=DatasetLabelSettings(**given), **common)
+        what = "the dataset's grasps on its regions"
+    print(f"{args.out}: labels of {len(files)} objects (split {args.split}, {what})")
+    bit = " --region-bit" if args.source == "dataset" else ""
+    print(f"next: cgdf evaluator train --labels {args.out} --out RUN{bit}")
     return 0
 
 
+def _refuse(options: dict, belongs_to: str) -> None:
+    given = [k for k, v in options.items() if v is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)}: options of {belongs_to}")
+
+
 def _train(args: argparse.Namespace) -> int:
+    from cgdf.evaluator import EvaluatorConfig
     from cgdf.outputs import check_outputs
     from cgdf.train.evaluator import train_evaluator
 
@@ -94,8 +142,10 @@ def _train(args: argparse.Namespace) -> int:
     command += ["--val", str(args.val)] if args.val is not None else []
     for name, _ in _TRAIN_OPTIONS:  # every setting, defaults included: the run's full recipe
         command += ["--" + name.replace("_", "-"), str(getattr(args, name))]
-    command = shlex.join(command + ["--seed", str(args.seed)])
+    command = shlex.join(command + ["--seed", str(args.seed)]
+                         + (["--region-bit"] if args.region_bit else []))
     path = train_evaluator(args.labels, args.out, val=args.val, config=config,
+                           evaluator_config=EvaluatorConfig(region_bit=args.region_bit),
                            progress=not args.no_progress, command=command)
     print(f"{path}: the evaluator (history in {args.out / 'history.json'})")
     return 0

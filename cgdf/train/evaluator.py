@@ -3,11 +3,15 @@
 Each step takes a few objects; each object gets a fresh surface cloud of its mesh and a random
 rotation of everything (the labels hold for any cloud of the mesh, in any frame), a random draw of
 its labelled grasps and pairs, and the loss is binary cross-entropy on the three grasp logits
-(collision, contacts, antipodal) plus, weighted, on the pairs' force-closure logit.
+(collision, contacts, antipodal) plus, weighted, on the pairs' force-closure logit. An evaluator
+with ``region_bit`` (VCGS's) reads each grasp with the flags of the region it was labelled for,
+carried over to the fresh cloud (:func:`cgdf.train.evaluator_data.region_flags`); it needs labels
+with regions (``cgdf evaluator label --source dataset``).
 
 Validation (held-out label files, one fixed cloud each) reports the success AUC over all grasps,
-the pairs' AUC, and what ranking needs: the success rate of each object's ten best-scored final
-samples against the rate of all of them.
+the pairs' AUC, and what ranking needs: for the generator's labels the success rate of each
+object's ten best-scored final samples against the rate of all of them, for the dataset's the
+AUC of its grasps against their failing perturbations.
 """
 
 from __future__ import annotations
@@ -20,14 +24,16 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch.nn.functional import binary_cross_entropy_with_logits as bce
+from torch.nn.functional import logsigmoid
 
 from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, save_evaluator
+from cgdf.evaluator.network import success_log_prob
 from cgdf.grasp import random_rotations
 from cgdf.objects.surface import sample_surface
 from cgdf.outputs import write_json
 from cgdf.progress import ProgressBar
 from cgdf.train.evaluator_config import EvaluatorTrainConfig
-from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels
+from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels, region_flags
 
 
 def read_label_dir(root: str | Path) -> list[ObjectLabels]:
@@ -42,12 +48,20 @@ def read_label_dir(root: str | Path) -> list[ObjectLabels]:
     return [read_labels(f) for f in files]
 
 
+def _grasp_flags(o: ObjectLabels, cloud: np.ndarray, grasps: np.ndarray) -> np.ndarray:
+    """``(len(grasps), N)``: each grasp's region flags on ``cloud (N, 3)`` (none for -1)."""
+    flags = region_flags(o, cloud)
+    region = o.region[grasps]
+    return np.where(region[:, None] >= 0, flags[region.clip(0)], False)
+
+
 def _object_batch(objects: list[ObjectLabels], config: EvaluatorTrainConfig,
-                  rng: np.random.Generator):
+                  rng: np.random.Generator, region_bit: bool = False):
     """Clouds ``(B, N, 3)`` (N drawn, see ``cloud_spread``), grasps ``(B, G + 2P, 4, 4)`` (the
-    drawn grasps, then the drawn pairs' arms), grasp labels ``(B, G, 3)`` and pair labels
-    ``(B, P)``, all rotated at random."""
-    clouds, poses, labels, pair_labels = [], [], [], []
+    drawn grasps, then the drawn pairs' arms), grasp labels ``(B, G, 3)``, pair labels
+    ``(B, P)``, all rotated at random, and with ``region_bit`` each grasp's region flags
+    ``(B, G + 2P, N)`` (else ``None``)."""
+    clouds, poses, labels, pair_labels, flags = [], [], [], [], []
     turn = random_rotations(len(objects), rng)
     spread = np.log(config.cloud_spread)
     n_points = int(round(config.cloud_points * np.exp(rng.uniform(-spread, spread))))
@@ -57,6 +71,8 @@ def _object_batch(objects: list[ObjectLabels], config: EvaluatorTrainConfig,
         p = rng.integers(0, len(o.pairs), config.pairs_per_object) if len(o.pairs) else \
             np.zeros(0, int)
         chosen = np.concatenate([g, o.pairs[p].reshape(-1)])
+        if region_bit:
+            flags.append(_grasp_flags(o, cloud, chosen))
         lift = np.eye(4)
         lift[:3, :3] = r
         clouds.append(cloud @ r.T)
@@ -64,14 +80,16 @@ def _object_batch(objects: list[ObjectLabels], config: EvaluatorTrainConfig,
         labels.append(np.stack([o.collision[g], o.contacts[g], o.antipodal[g]], axis=1))
         pair_labels.append(o.pair_closed[p])
     as_t = lambda xs: torch.as_tensor(np.stack(xs), dtype=torch.float32)  # noqa: E731
-    return as_t(clouds), as_t(poses), as_t(labels), as_t(pair_labels)
+    regions = torch.as_tensor(np.stack(flags)) if region_bit else None
+    return as_t(clouds), as_t(poses), as_t(labels), as_t(pair_labels), regions
 
 
-def loss_of(evaluator: GraspEvaluator, clouds, poses, labels, pair_labels,
+def loss_of(evaluator: GraspEvaluator, clouds, poses, labels, pair_labels, regions,
             set_weight: float) -> tuple[torch.Tensor, dict]:
-    """The training loss of one batch and its parts."""
+    """The training loss of one batch and its parts (``regions``: per-grasp region flags, for
+    an evaluator that reads them)."""
     g = labels.shape[1]
-    emb = evaluator.embed(clouds, poses)
+    emb = evaluator.embed(clouds, poses, regions)
     grasp_loss = bce(evaluator.grasp_logits(emb[:, :g]), labels)
     out = {"grasp_loss": float(grasp_loss.detach())}
     loss = grasp_loss
@@ -101,31 +119,68 @@ def auc(scores: np.ndarray, positive: np.ndarray) -> float | None:
     return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
+def label_scores(evaluator: GraspEvaluator, o: ObjectLabels, cloud: np.ndarray, *,
+                 batch: int = 512) -> tuple[np.ndarray, np.ndarray]:
+    """log P(success) of every labelled grasp ``(M,)`` and pair ``(P,)`` of ``o`` on
+    ``cloud (N, 3)``, each grasp read with its own region's flags when the evaluator reads
+    them."""
+    c = torch.as_tensor(np.asarray(cloud, dtype=np.float32))[None]
+    poses = torch.as_tensor(o.object_from_grasp, dtype=torch.float32)
+    flags = region_flags(o, cloud) if evaluator.config.region_bit else None
+    emb = []
+    with torch.no_grad():
+        for start in range(0, len(poses), batch):
+            ids = np.arange(start, min(start + batch, len(poses)))
+            f = None
+            if flags is not None:
+                region = o.region[ids]
+                f = torch.as_tensor(np.where(region[:, None] >= 0, flags[region.clip(0)],
+                                             False))[None]
+            emb.append(evaluator.embed(c, poses[None, ids], f)[0])
+        emb = torch.cat(emb) if emb else torch.zeros(0, evaluator.embed_dim)
+        grasp = success_log_prob(evaluator.grasp_logits(emb))
+        pairs = torch.as_tensor(o.pairs)
+        pair = torch.zeros(0)
+        if len(pairs):
+            closure = evaluator.set_logit(emb[pairs][None], poses[pairs][None], c)[0]
+            pair = grasp[pairs].sum(dim=-1) + logsigmoid(closure)
+    return grasp.double().numpy(), pair.double().numpy()
+
+
 def validate(evaluator: GraspEvaluator, objects: list[ObjectLabels], *, top: int = 10,
              cloud_points: int = 1000, seed: int = 0) -> dict:
-    """Success AUC, pair AUC and the top-``top`` success rate of final samples (see the
-    module docstring), with one fixed cloud per object."""
-    from cgdf.evaluator import grasp_log_success, set_log_success
-
+    """Success AUC, pair AUC, and (see the module docstring) the top-``top`` success rate of
+    final samples or the AUC of the dataset's grasps against their perturbations, with one
+    fixed cloud per object."""
     scores, success, pair_scores, pair_closed, top_rates, base_rates = [], [], [], [], [], []
+    hard_scores, hard_success = [], []
+    finals = [SOURCES.index("part_final"), SOURCES.index("free_final")]
+    dataset_way = [SOURCES.index("dataset"), SOURCES.index("hard_negative")]
     for i, o in enumerate(objects):
         cloud, _ = sample_surface(o.vertices, o.faces, cloud_points,
                                   np.random.default_rng(seed + i))
-        s = grasp_log_success(evaluator, cloud, o.object_from_grasp)
+        s, pair = label_scores(evaluator, o, cloud)
         ok = o.antipodal & ~o.collision
         scores.append(s)
         success.append(ok)
-        final = np.isin(o.source, [SOURCES.index("part_final"), SOURCES.index("free_final")])
-        best = np.argsort(-s[final], kind="stable")[:top]
-        top_rates.append(float(ok[final][best].mean()))
-        base_rates.append(float(ok[final].mean()))
+        final = np.isin(o.source, finals)
+        if final.any():
+            best = np.argsort(-s[final], kind="stable")[:top]
+            top_rates.append(float(ok[final][best].mean()))
+            base_rates.append(float(ok[final].mean()))
+        hard = np.isin(o.source, dataset_way)
+        hard_scores.append(s[hard])
+        hard_success.append(ok[hard])
         if len(o.pairs):
-            pair_scores.append(set_log_success(evaluator, cloud, o.object_from_grasp[o.pairs]))
+            pair_scores.append(pair)
             pair_closed.append(o.pair_closed)
-    out = {"success_auc": auc(np.concatenate(scores), np.concatenate(success)),
-           f"top{top}_success": float(np.mean(top_rates)),
-           "final_success": float(np.mean(base_rates)),
-           "worst_top_success": float(np.min(top_rates))}
+    out = {"success_auc": auc(np.concatenate(scores), np.concatenate(success))}
+    if top_rates:
+        out.update({f"top{top}_success": float(np.mean(top_rates)),
+                    "final_success": float(np.mean(base_rates)),
+                    "worst_top_success": float(np.min(top_rates))})
+    if sum(len(h) for h in hard_scores):
+        out["hard_negative_auc"] = auc(np.concatenate(hard_scores), np.concatenate(hard_success))
     if pair_scores:
         out["pair_auc"] = auc(np.concatenate(pair_scores), np.concatenate(pair_closed))
     return out
@@ -139,6 +194,13 @@ def train_evaluator(labels: str | Path, out: str | Path, *, val: str | Path | No
     every validation and at the end) and ``out/history.json``; returns the checkpoint's path."""
     objects = read_label_dir(labels)
     val_objects = read_label_dir(val) if val is not None else []
+    if evaluator_config.region_bit:
+        for root, group in ((labels, objects), (val, val_objects)):
+            without = [o.attrs.get("object", "?") for o in group if not o.has_regions]
+            if without:
+                raise ValueError(f"{root}: {len(without)} objects' labels hold no regions (e.g. "
+                                 f"{without[0]}); an evaluator with the region bit trains on "
+                                 "`cgdf evaluator label --source dataset` labels")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
@@ -148,15 +210,18 @@ def train_evaluator(labels: str | Path, out: str | Path, *, val: str | Path | No
                                   weight_decay=config.weight_decay)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=config.steps,
                                                    pct_start=0.05)
+    ways = sorted({o.attrs.get("source", "generator") for o in objects})
     lineage = {"labels": str(labels), "val": None if val is None else str(val),
                "train_config": asdict(config), "command": command,
-               "label_settings": _label_settings(labels)}
+               "label_settings": _label_settings(labels),
+               "label_source": "+".join(ways)}  # "generator" (CGDF's way) or "dataset" (VCGS's)
     history, started, path = [], time.monotonic(), out / "evaluator.pt"
     with ProgressBar("evaluator", config.steps, enabled=progress) as bar:
         for step in range(1, config.steps + 1):
             chosen = rng.choice(len(objects), min(config.batch_objects, len(objects)),
                                 replace=False)
-            batch = _object_batch([objects[i] for i in chosen], config, rng)
+            batch = _object_batch([objects[i] for i in chosen], config, rng,
+                                  evaluator_config.region_bit)
             evaluator.train()
             loss, parts = loss_of(evaluator, *batch, config.set_weight)
             optimiser.zero_grad()

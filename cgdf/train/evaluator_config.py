@@ -1,5 +1,6 @@
-"""The settings of the evaluator's labelling and training (plain dataclasses: the command line
-reads their defaults without loading torch)."""
+"""The settings of the evaluator's labelling (the generator's samples, :class:`LabelSettings`, or
+the dataset's grasps on target regions, :class:`DatasetLabelSettings`) and training (plain
+dataclasses: the command line reads their defaults without loading torch)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,49 @@ class LabelSettings:
         for name in ("part_grasps", "free_grasps", "regions", "region_size", "cloud_points"):
             if getattr(self, name) < 1:
                 raise ValueError(f"label settings: {name} must be >= 1, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class DatasetLabelSettings:
+    """How the dataset's own grasps on each object's target regions are labelled (VCGS's way of
+    training its evaluator; ``cgdf evaluator label --source dataset``)."""
+
+    regions_per_object: int = 16
+    """Regions per object, drawn from its region file (all of them when it has fewer)."""
+    positives: int = 32
+    """Dataset grasps per region (its good arms; all of them when it has fewer)."""
+    perturbations: int = 2
+    """Perturbed copies of each positive; those the exact checks fail are the hard negatives."""
+    perturb_translation: float = 0.03
+    """Half-width (m) of the uniform shift along each axis (VCGS's ±3 cm)."""
+    perturb_rotation: tuple[float, float, float] = (0.6, 0.6, 0.2)
+    """Half-widths (rad) of the uniform turns about the gripper's closing, approach and normal
+    axes (VCGS's ±0.6, ±0.6 and ±0.2 rad about the Panda's same axes)."""
+    random_grasps: int = 32
+    """Random poses per region: uniform rotations, centres near a cloud point."""
+    random_on_region: float = 0.5
+    """Share of the random poses centred near a point of their region (the rest: near any
+    point of the object)."""
+    random_spread: float = 0.03
+    """Standard deviation (m) of a random pose's centre about its cloud point."""
+    random_pairs: int = 256
+    """Random pairs among all grasps, and as many again among the good ones."""
+
+    def __post_init__(self) -> None:
+        for name in ("regions_per_object", "positives"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"label settings: {name} must be >= 1, got {getattr(self, name)}")
+        for name in ("perturbations", "random_grasps", "random_pairs"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"label settings: {name} must be >= 0, got {getattr(self, name)}")
+        numbers = (self.perturb_translation, self.random_spread, *self.perturb_rotation)
+        if len(self.perturb_rotation) != 3 or not all(math.isfinite(x) and x >= 0
+                                                      for x in numbers):
+            raise ValueError("label settings: perturb_translation, random_spread and the three "
+                             "perturb_rotation half-widths must be finite and >= 0")
+        if not 0 <= self.random_on_region <= 1:
+            raise ValueError(f"label settings: random_on_region is a share in [0, 1], got "
+                             f"{self.random_on_region}")
 
 
 @dataclass(frozen=True)
