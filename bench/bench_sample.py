@@ -1,8 +1,8 @@
 """Sampling benchmarks: 300 part-guided grasps on a procedural chair with the shipped small model,
 with and without the full per-step log, with the grasp evaluator guiding the fit steps and
 ranking the arm sets, the VCGS baseline's sampler (four draws per kept grasp, kept and ranked by
-the evaluator) on the same regions, and the same workload on the paper-size architecture (random
-weights, our code) as the reference.
+VCGS's own evaluator) on the same regions, and the same workload on the paper-size architecture
+(random weights, our code) as the reference.
 
 Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT] [--no-paper]``.
 Goals on the 2-core machine: <= 15 s for 300 grasps with logging, logging overhead <= 10 %.
@@ -23,7 +23,7 @@ from cgdf.model import GraspEnergyModel, preset
 from cgdf.objects import make_procedural
 from cgdf.runlog.mcap_log import McapRunLog
 from cgdf.sampling.inputs import from_object
-from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL, VCGS_MODEL
+from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL, VCGS_EVALUATOR, VCGS_MODEL
 from cgdf.evaluator import load_evaluator
 from cgdf.model.vcgs import load_vcgs
 from cgdf.sampling.vcgs_run import run_vcgs
@@ -53,6 +53,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="interleaved runs per variant")
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
     parser.add_argument("--vcgs", default=str(VCGS_MODEL), help="VCGS checkpoint")
+    parser.add_argument("--vcgs-evaluator", default=str(VCGS_EVALUATOR),
+                        help="the evaluator that keeps VCGS's draws")
     parser.add_argument("--evaluator-guidance", type=float, default=1.0,
                         help="λ of the evaluator variant")
     parser.add_argument("--no-paper", action="store_true",
@@ -86,10 +88,11 @@ def main() -> None:
               f"{judged:6.2f} s   {judged / logged:.2f}x the logged run   "
               f"goal 15 s -> {15 / judged:.1f}x")
         vcgs, _ = load_vcgs(args.vcgs)
+        vcgs_evaluator, _ = load_evaluator(args.vcgs_evaluator)
         times = []
         for _ in range(args.repeats):
             t = time.perf_counter()
-            run_vcgs(vcgs, inp.cloud, regions, n_grasps=per_region, evaluator=evaluator,
+            run_vcgs(vcgs, inp.cloud, regions, n_grasps=per_region, evaluator=vcgs_evaluator,
                      mesh=inp.mesh())
             times.append(time.perf_counter() - t)
         v = float(np.median(times))

@@ -44,7 +44,7 @@ def one_run(model, evaluator, delta: float, path, weight: float, seed: int) -> d
     fine = np.mean([(classify(mesh, poses[k], cloud[g]) == CLASSES.index("fine")).mean()
                     for k, g in enumerate(regions)])
     fc = arm_set_force_closure(mesh, np.swapaxes(poses, 0, 1)).shares()["fc_cone"]
-    pipe = pipeline_metrics(r, cloud, mesh, "da2", evaluator, TableConfig())
+    pipe = pipeline_metrics(r, cloud, regions, mesh, "da2", evaluator, TableConfig())
     return {"tg": tg, "fine": fine, "fc": fc, "seconds": seconds,
             **{k.removeprefix("pipeline_"): v["fc_cone"] for k, v in pipe.items()}}
 

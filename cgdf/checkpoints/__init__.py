@@ -30,3 +30,7 @@ DEFAULT_EVALUATOR = shipped("evaluator_small.pt")
 VCGS_MODEL = shipped("vcgs_small.pt")
 """The small VCGS baseline (a constrained CVAE; ``cgdf sample --model`` it, ranked by the
 evaluator)."""
+VCGS_EVALUATOR = shipped("vcgs_evaluator_small.pt")
+"""VCGS's own grasp evaluator, trained VCGS's way (the dataset's grasps on target regions, their
+failing perturbations and random poses) with the region bit: what keeps and ranks a VCGS model's
+draws by default in ``cgdf sample`` and ``cgdf eval table``."""

@@ -62,9 +62,14 @@ def register(sub) -> None:
     table.add_argument("--arms", type=int, default=d["regions"],
                        help="target regions (arms) per object; FC and GSR score K-arm sets")
     table.add_argument("--evaluator", type=Path, default=None, metavar="CKPT",
-                       help="grasp evaluator of the pipeline rows (default: the shipped one)")
+                       help="grasp evaluator of the CGDF and SE3Diff models' pipeline rows "
+                            "(default: the shipped evaluator_small.pt)")
+    table.add_argument("--vcgs-evaluator", type=Path, default=None, metavar="CKPT",
+                       help="grasp evaluator that keeps and ranks the VCGS models' draws "
+                            "(default: VCGS's own, the shipped vcgs_evaluator_small.pt)")
     table.add_argument("--no-evaluator", action="store_true",
-                       help="no evaluator: leave out its pipeline row")
+                       help="no evaluator for the CGDF and SE3Diff models: leave out their "
+                            "evaluator pipeline row (a VCGS model keeps its own)")
     table.add_argument("--evaluator-guidance", type=float, default=d["evaluator_weight"],
                        metavar="LAMBDA",
                        help="guide the constrained runs' fit steps by the evaluator (0: off)")
@@ -145,13 +150,13 @@ def _eval_table(args: argparse.Namespace) -> int:
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
     if args.no_evaluator and args.evaluator is not None:
         raise ValueError("--evaluator and --no-evaluator: choose one")
-    from cgdf.checkpoints import DEFAULT_EVALUATOR
+    from cgdf.checkpoints import DEFAULT_EVALUATOR, VCGS_EVALUATOR
 
     evaluator = None if args.no_evaluator else args.evaluator or DEFAULT_EVALUATOR
     table = run_table(args.models, args.data, args.out,
                       splits=tuple(args.splits or ("test", "test_category")), config=config,
                       max_objects=args.max_objects, progress=not args.no_progress,
-                      evaluator=evaluator)
+                      evaluator=evaluator, vcgs_evaluator=args.vcgs_evaluator or VCGS_EVALUATOR)
     print(table.markdown())
     print(f"{Path(args.out)}/table.md, table.json, distributions.png")
     return 0

@@ -67,8 +67,9 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
                    help="rank arm sets by summed energy, by the force closure of their contacts "
                         "(needs a mesh) or by the grasp evaluator (the cloud alone)")
     p.add_argument("--evaluator", type=Path, default=None, metavar="CKPT",
-                   help="grasp evaluator for --rank evaluator and --evaluator-guidance "
-                        "(default: the shipped one)")
+                   help="grasp evaluator for --rank evaluator and --evaluator-guidance, and what "
+                        "keeps a VCGS model's draws (default: the shipped evaluator_small.pt; "
+                        "for a VCGS model VCGS's own, vcgs_evaluator_small.pt)")
     p.add_argument("--evaluator-guidance", type=float, default=d["evaluator_weight"],
                    metavar="LAMBDA", help="add LAMBDA x the evaluator's -log P(success) to the "
                                           "energy in the fit steps (0: off)")

@@ -13,7 +13,8 @@ summed energy, by the grasp evaluator from the cloud alone, or by exact checks o
 the share of those sets in force closure (mean over objects, and the worst object).
 
 A VCGS checkpoint among the models gets the constrained rows and the pipeline rows only: its
-sampler draws four times the grasps per region and the evaluator keeps and ranks the best.
+sampler draws four times the grasps per region and its own evaluator (trained the VCGS way, with
+the region bit; ``vcgs_evaluator``) keeps the best and ranks them.
 Per-object results are written as JSON as they finish, so an interrupted table resumes where it
 stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
 ``distributions.png``.
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cgdf import kin
-from cgdf.checkpoints import DEFAULT_EVALUATOR
+from cgdf.checkpoints import DEFAULT_EVALUATOR, VCGS_EVALUATOR
 from cgdf.data.grasp_file import read_grasp_file
 from cgdf.objects.surface import sample_surface
 from cgdf.data.make import split_names
@@ -276,17 +277,27 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
               *, splits: tuple[str, ...] = ("test", "test_category"),
               config: TableConfig = TableConfig(),
               max_objects: int | None = None, progress: bool = True,
-              evaluator: str | os.PathLike | None = DEFAULT_EVALUATOR) -> Table:
+              evaluator: str | os.PathLike | None = DEFAULT_EVALUATOR,
+              vcgs_evaluator: str | os.PathLike | None = VCGS_EVALUATOR) -> Table:
     """Runs (or resumes) the protocol and writes ``table.md``, ``table.json`` and
     ``distributions.png`` under ``out``. ``evaluator`` (a checkpoint; ``None``: no evaluator
-    row, and no guidance) ranks the pipeline's arm sets and guides if the config says so."""
-    from cgdf.evaluator import load_evaluator
+    row, and no guidance) ranks the CGDF and SE3Diff models' pipeline arm sets and guides if the
+    config says so; ``vcgs_evaluator`` keeps, ranks and scores the pipeline row of the VCGS
+    models' draws (VCGS's own evaluator by default)."""
     from cgdf.model.checkpoint import model_hash
 
     if evaluator is None and config.evaluator_weight > 0:
         raise ValueError("evaluator guidance needs an evaluator")
-    judge = None if evaluator is None else load_evaluator(evaluator)[0]
-    judge_hash = None if evaluator is None else model_hash(evaluator)
+    judges = {}  # checkpoint -> (evaluator, hash), each loaded once
+
+    def judge_of(path):
+        from cgdf.evaluator import load_evaluator
+
+        if path is None:
+            return None, None
+        if path not in judges:
+            judges[path] = (load_evaluator(path)[0], model_hash(path))
+        return judges[path]
 
     if max_objects is not None and max_objects < 1:
         raise ValueError(f"max_objects: expected at least 1, got {max_objects}")
@@ -296,7 +307,9 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         label = Path(path).stem
         if label in loaded:
             raise ValueError(f"models: two checkpoints are both named {label!r}")
-        loaded[label] = (*_load_model(path, judge), model_hash(path))
+        model, threshold = _load_model(path, vcgs_evaluator)
+        loaded[label] = (model, threshold, model_hash(path),
+                         judge_of(evaluator if threshold is not None else vcgs_evaluator))
     names = {s: split_names(data, s)[:max_objects] for s in splits}
     for s, n in names.items():
         if not n:
@@ -310,7 +323,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     settings = {k: v for k, v in asdict(config).items() if k != "workers"}
     for label, split, i, name in track(tasks, "eval table", enabled=progress):
         cache = out / "objects" / label / split / f"{name}.json"
-        model, threshold, digest = loaded[label]
+        model, threshold, digest, (judge, judge_hash) = loaded[label]
         source = Path(data) / "grasps" / f"{name}.h5"
         stat = source.stat()
         identity = [str(source.resolve()), stat.st_size, stat.st_mtime_ns]
@@ -329,7 +342,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
             tmp.write_text(json.dumps({"settings": settings_key, "result": result}))
             os.replace(tmp, cache)
         per_object[(label, split)].append(result)
-    table = Table({label: m.config.arch for label, (m, _, _) in loaded.items()}, list(splits),
+    table = Table({label: m.config.arch for label, (m, *_) in loaded.items()}, list(splits),
                   per_object)
     (out / "table.md").write_text(table.markdown())
     (out / "table.json").write_text(json.dumps(table.to_json(), indent=1))
@@ -337,17 +350,17 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     return table
 
 
-def _load_model(path: str | os.PathLike, evaluator) -> tuple:
+def _load_model(path: str | os.PathLike, vcgs_evaluator) -> tuple:
     """``(model, δ)`` of a CGDF or SE3Diff checkpoint, ``(model, None)`` of a VCGS one (which
-    needs the evaluator)."""
+    needs an evaluator of its own, ``vcgs_evaluator``)."""
     from cgdf.model.checkpoint import checkpoint_arch, load_model, read_checkpoint
 
     if checkpoint_arch(read_checkpoint(path)) == "vcgs":
         from cgdf.model.vcgs import load_vcgs
 
-        if evaluator is None:
+        if vcgs_evaluator is None:
             raise ValueError(f"{path}: a VCGS model keeps and ranks its grasps by the grasp "
-                             "evaluator; run the table with one")
+                             "evaluator; run the table with one (vcgs_evaluator)")
         return load_vcgs(path)[0], None
     model, meta = load_model(path)
     threshold = meta.get("energy_threshold")

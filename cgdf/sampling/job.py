@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 import cgdf
-from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
+from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL, VCGS_EVALUATOR
 from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.outputs import check_outputs, require_suffix
 from cgdf.progress import ProgressBar
@@ -71,8 +71,8 @@ class SampleJob:
     """Rank arm sets by summed energy, the force closure of their contacts (needs a mesh) or
     the grasp evaluator (the cloud alone)."""
     evaluator: Path | None = None
-    """The grasp evaluator's checkpoint (``None``: the shipped one), for ``rank="evaluator"``
-    and ``evaluator_weight``."""
+    """The grasp evaluator's checkpoint, for ``rank="evaluator"`` and ``evaluator_weight``, and
+    what keeps a VCGS model's draws (``None``: the shipped one, VCGS's own for a VCGS model)."""
     evaluator_weight: float = 0.0
     """λ of the evaluator's guidance in the fit steps (0: none)."""
     schedule: LangevinSchedule = field(default_factory=LangevinSchedule)
@@ -113,7 +113,8 @@ class SampleJob:
 
     @property
     def evaluator_path(self) -> Path | None:
-        """The evaluator checkpoint the job reads, if it reads one (a named one always is)."""
+        """The evaluator checkpoint the job reads with a CGDF or SE3Diff model, if it reads one
+        (a named one always is); a VCGS model always reads one (``_vcgs_evaluator``)."""
         if self.evaluator is not None:
             return Path(self.evaluator)
         return DEFAULT_EVALUATOR if self.uses_evaluator else None
@@ -206,11 +207,13 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     from cgdf.sampling.run import run
     from cgdf.sampling.sampler import SamplerConfig
 
+    vcgs = checkpoint_arch(read_checkpoint(job.model)) == "vcgs"
     check_outputs({"--out": job.out, "the grasps file": job.samples_path, "--rerun": job.rerun},
                   {"the sampled file": job.input_path, "--model": job.model,
-                   "--region-file": job.regions.file, "--evaluator": job.evaluator_path},
+                   "--region-file": job.regions.file,
+                   "--evaluator": _vcgs_evaluator(job) if vcgs else job.evaluator_path},
                   overwrite=job.overwrite)
-    if checkpoint_arch(read_checkpoint(job.model)) == "vcgs":
+    if vcgs:
         return _run_vcgs_job(job, inp)
     model, meta = load_model(job.model)
     evaluator = None
@@ -252,9 +255,14 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     return result.summary
 
 
+def _vcgs_evaluator(job: SampleJob) -> Path:
+    """The evaluator that keeps a VCGS model's draws: ``job.evaluator``, else VCGS's own."""
+    return Path(job.evaluator) if job.evaluator is not None else VCGS_EVALUATOR
+
+
 def _run_vcgs_job(job: SampleJob, inp: SampleInput) -> RunSummary:
-    """The job with a VCGS checkpoint: its grasps kept and ranked by the evaluator (the shipped
-    one unless ``job.evaluator`` names another)."""
+    """The job with a VCGS checkpoint: its grasps kept and ranked by an evaluator (VCGS's own
+    unless ``job.evaluator`` names another)."""
     from cgdf.evaluator import load_evaluator
     from cgdf.model.vcgs import load_vcgs
     from cgdf.runlog.mcap_log import McapRunLog
@@ -270,7 +278,7 @@ def _run_vcgs_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     if job.reject_collisions and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
     model, _ = load_vcgs(job.model)
-    evaluator_path = job.evaluator_path or DEFAULT_EVALUATOR
+    evaluator_path = _vcgs_evaluator(job)
     evaluator, _ = load_evaluator(evaluator_path)
     regions, names, specs = choose_regions(job.regions, inp, job.seed)
     metadata = _metadata(job, inp, model.config.gripper, "vcgs", None, specs, evaluator_path)

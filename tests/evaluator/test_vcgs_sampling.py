@@ -7,8 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import json
+
+from cgdf.checkpoints import VCGS_EVALUATOR
 from cgdf.cli import main
 from cgdf.evaluator import grasp_log_success, load_evaluator
+from cgdf.model.checkpoint import model_hash
 from cgdf.model.vcgs import load_vcgs
 from cgdf.runlog.mcap_log import read_run
 from cgdf.sampling.vcgs_run import KEEP_THRESHOLD, run_vcgs
@@ -61,6 +65,11 @@ def test_a_vcgs_run_through_the_command_line_reads_like_a_cgdf_run(
                  "12", "--steps", "3", "--fit-steps", "1", "--threshold", "1e9",
                  "--no-progress"]) == 0
     capsys.readouterr()
+    own = tmp_path / "own.mcap"  # without --evaluator: VCGS's own evaluator keeps the draws
+    assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(own), "--n-grasps", "12",
+                 "--rank", "evaluator", "--no-progress"]) == 0
+    assert read_run(own).metadata["evaluator"] == str(VCGS_EVALUATOR)
+    capsys.readouterr()
     assert main(["eval", str(vcgs), str(cgdf), "--metrics", "tg,se"]) == 0
     table = capsys.readouterr().out
     assert "arch=vcgs" in table and "arch=cgdf" in table
@@ -86,7 +95,8 @@ def test_the_eval_table_has_a_vcgs_column(vcgs_chair, fitted_chair, slab_evaluat
     vcgs = shutil.copy(vcgs_chair, tmp_path / "vcgs.pt")  # a label of its own beside "model"
     config = TableConfig(n_grasps=6, schedule=LangevinSchedule(steps=3, fit_steps=1), workers=1)
     table = run_table([fitted_chair, vcgs], chair_only, tmp_path / "t", splits=("test",),
-                      config=config, progress=False, evaluator=slab_evaluator)
+                      config=config, progress=False, evaluator=slab_evaluator,
+                      vcgs_evaluator=slab_evaluator)
     assert table.models == {"model": "cgdf", "vcgs": "vcgs"}
     (result,) = table.per_object[("vcgs", "test")]
     assert {"object", "constrained", "pipeline_evaluator"} <= set(result)
@@ -99,11 +109,22 @@ def test_the_eval_table_has_a_vcgs_column(vcgs_chair, fitted_chair, slab_evaluat
     assert "paper VCGS" in md and "76.2" in md
     assert (tmp_path / "t" / "objects" / "vcgs" / "test" / "chair_000000.json").is_file()
     alone = run_table([vcgs], chair_only, tmp_path / "v", splits=("test",), config=config,
-                      progress=False, evaluator=slab_evaluator)  # the table of VCGS alone
+                      progress=False, evaluator=None,
+                      vcgs_evaluator=slab_evaluator)  # the table of VCGS alone
     assert alone.per_object[("vcgs", "test")] == [result]
     with pytest.raises(ValueError, match="ranks its grasps by the grasp evaluator"):
         run_table([vcgs], chair_only, tmp_path / "u", splits=("test",), config=config,
-                  progress=False, evaluator=None)
+                  progress=False, vcgs_evaluator=None)
+    # By default a VCGS model is judged by VCGS's own evaluator (the region bit fed), the CGDF
+    # model beside it by the shared one (its results come from the cache, VCGS's are redone).
+    own = run_table([fitted_chair, vcgs], chair_only, tmp_path / "t", splits=("test",),
+                    config=config, progress=False, evaluator=slab_evaluator)
+    assert own.per_object[("model", "test")] == table.per_object[("model", "test")]
+    (mine,) = own.per_object[("vcgs", "test")]
+    assert mine["constrained"] != result["constrained"]
+    key = json.loads(json.loads((tmp_path / "t" / "objects" / "vcgs" / "test" /
+                                 "chair_000000.json").read_text())["settings"])
+    assert key["evaluator"] == model_hash(VCGS_EVALUATOR)
 
 
 def test_a_region_bit_evaluator_judges_each_regions_draws_with_that_region(vcgs_chair,
