@@ -16,6 +16,10 @@ from cgdf.sampling.job import RANKINGS
 from cgdf.sampling.sampler import SampleResult, SamplerConfig, sample
 
 
+UNCONSTRAINED_REGION_BIT = ("this evaluator reads target regions (a VCGS evaluator); an "
+                            "unconstrained run has none: rank it with one that does not")
+
+
 @dataclass
 class RunOutput:
     result: SampleResult
@@ -48,6 +52,8 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
                          "none)")
     if rank_by == "evaluator" and evaluator is None:
         raise ValueError("ranking by the evaluator needs an evaluator")
+    if rank_by == "evaluator" and evaluator.config.region_bit and not regions:
+        raise ValueError(UNCONSTRAINED_REGION_BIT)
     gripper = model.config.gripper
     cloud = np.asarray(cloud, dtype=np.float64)
     names = region_names or [f"region_{i}" for i in range(len(regions))]
@@ -118,8 +124,7 @@ def evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.nd
     masks = None
     if evaluator.config.region_bit:
         if not regions:
-            raise ValueError("this evaluator reads target regions (a VCGS evaluator); an "
-                             "unconstrained run has none: rank it with one that does not")
+            raise ValueError(UNCONSTRAINED_REGION_BIT)
         masks = region_masks(len(cloud), regions)
     return {"cost": -regions_log_success(evaluator, cloud, poses, regions),
             "score_sets": lambda sets: set_log_success(evaluator, cloud, sets, masks)}

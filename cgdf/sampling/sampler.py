@@ -211,7 +211,7 @@ def _check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
     if evaluator is not None and evaluator.config.gripper != model.config.gripper:
         raise ValueError(f"the evaluator judges the {evaluator.config.gripper!r} gripper, the "
                          f"model samples for {model.config.gripper!r}")
-    if evaluator is not None and evaluator.config.region_bit:
+    if config.evaluator_weight > 0 and evaluator.config.region_bit:
         raise ValueError("this evaluator reads target regions (a VCGS evaluator); guidance "
                          "takes one that judges grasps from the cloud alone")
 

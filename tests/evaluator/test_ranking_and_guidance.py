@@ -51,6 +51,35 @@ def test_guidance_raises_the_evaluators_success_of_the_final_grasps(fitted_chair
         SamplerConfig(evaluator_weight=-1.0)
 
 
+def test_a_region_bit_evaluator_ranks_a_cgdf_run_by_region_but_does_not_guide(fitted_chair,
+                                                                               chair):
+    import torch
+
+    from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, region_masks, set_log_success
+    from cgdf.sampling.run import run
+
+    torch.manual_seed(0)
+    judge = GraspEvaluator(EvaluatorConfig(region_bit=True, local_points=16)).eval()
+    model, _ = load_model(fitted_chair)
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(0))
+    config = SamplerConfig(n_grasps=12, schedule=SHORT, seed=1)
+    out = run(model, chair.cloud, regions, config, threshold=1e9, rank_by="evaluator",
+              evaluator=judge)
+    assert out.sets
+    # Each set is scored with arm k read on region k (not on the other's flags).
+    masks = region_masks(len(chair.cloud), regions)
+    best = out.sets[0].object_from_grasp[None]
+    assert np.isclose(out.sets[0].score, set_log_success(judge, chair.cloud, best, masks)[0])
+    assert not np.isclose(out.sets[0].score,
+                          set_log_success(judge, chair.cloud, best, masks[::-1])[0])
+    with pytest.raises(ValueError, match="guidance takes one that judges grasps from the cloud"):
+        sample(model, chair.cloud, regions, replace(config, evaluator_weight=1.0),
+               threshold=1e9, evaluator=judge)
+    with pytest.raises(ValueError, match="an unconstrained run has none"):
+        run(model, chair.cloud, [], replace(config, guidance="none"), threshold=1e9,
+            rank_by="evaluator", evaluator=judge)
+
+
 def test_rank_evaluator_and_guidance_through_the_command_line(fitted_chair, slab_evaluator,
                                                               chair_only, tmp_path, capsys):
     import h5py
