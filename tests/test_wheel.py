@@ -26,8 +26,9 @@ def test_an_installed_wheel_finds_its_model_and_samples(tmp_path):
     _run([maturin, "build", "--release", "--quiet", "--out", tmp_path / "dist"], cwd=ROOT)
     (wheel,) = (tmp_path / "dist").glob("cgdf-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
-    assert {"cgdf/checkpoints/cgdf_small.pt", "cgdf/checkpoints/se3diff_small.pt",
-            "cgdf/checkpoints/evaluator_small.pt", "cgdf/py.typed", "explorer/cli.py"} <= names
+    shipped = {f"cgdf/checkpoints/{name}.pt" for name in (
+        "cgdf_small", "se3diff_small", "evaluator_small", "vcgs_small", "vcgs_evaluator_small")}
+    assert shipped | {"cgdf/py.typed", "explorer/cli.py"} <= names
     assert any(n.startswith("cgdf/_kin") and n.endswith(".so") for n in names)
     # A fresh environment that borrows only the dependencies (torch, numpy, ...) of this one:
     # a path in a .pth file is not a site directory, so this checkout's editable install stays out.

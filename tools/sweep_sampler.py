@@ -52,7 +52,7 @@ def one_run(model, evaluator, delta: float, path, setting: dict, seed: int, n: i
     classes = np.concatenate([classify(mesh, poses[k], cloud[g]) for k, g in enumerate(regions)])
     fc = arm_set_force_closure(mesh, np.swapaxes(poses, 0, 1)).shares()["fc_cone"]
     distinct = np.mean([len(np.unique(np.round(p[:, :3, 3] / 0.01), axis=0)) / n for p in poses])
-    pipe = pipeline_metrics(r, cloud, mesh, "da2", evaluator, TableConfig())
+    pipe = pipeline_metrics(r, cloud, regions, mesh, "da2", evaluator, TableConfig())
     return {"tg": tg, "fc": fc, **{c: np.mean(classes == i) for i, c in enumerate(CLASSES)},
             "distinct": distinct, "seconds": seconds,
             **{k.removeprefix("pipeline_"): v["fc_cone"] for k, v in pipe.items()}}

@@ -13,7 +13,8 @@ summed energy, by the grasp evaluator from the cloud alone, or by exact checks o
 the share of those sets in force closure (mean over objects, and the worst object).
 
 A VCGS checkpoint among the models gets the constrained rows and the pipeline rows only: its
-sampler draws four times the grasps per region and the evaluator keeps and ranks the best.
+sampler draws four times the grasps per region and its own evaluator (trained the VCGS way, with
+the region bit; ``vcgs_evaluator``) keeps the best and ranks them.
 Per-object results are written as JSON as they finish, so an interrupted table resumes where it
 stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
 ``distributions.png``.
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cgdf import kin
-from cgdf.checkpoints import DEFAULT_EVALUATOR
+from cgdf.checkpoints import DEFAULT_EVALUATOR, VCGS_EVALUATOR
 from cgdf.data.grasp_file import good_arm_indices, read_grasp_file
 from cgdf.data.make import split_names
 from cgdf.diffusion.schedule import LangevinSchedule
@@ -129,7 +130,7 @@ def vcgs_object_metrics(model, path: str | os.PathLike, config: TableConfig, see
     out = {"object": f.mesh.name,
            "constrained": evaluate(run, ("tg", "fc", "gsr", "se"), mu=config.mu,
                                    lift=config.lift, workers=config.workers)}
-    out.update(pipeline_metrics(result, cloud, mesh, gripper, evaluator, config))
+    out.update(pipeline_metrics(result, cloud, regions, mesh, gripper, evaluator, config))
     return out
 
 
@@ -167,7 +168,8 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
                                      ("fc", "gsr", "se"), **kw),
            "constrained": evaluate(run("part", config.n_grasps), ("tg", "fc", "gsr", "se"), **kw),
            "naive": {"se": sample_efficiency(run("naive", config.n_grasps).kept)}}
-    out.update(pipeline_metrics(samples["part"], cloud, mesh, gripper, evaluator, config))
+    out.update(pipeline_metrics(samples["part"], cloud, regions, mesh, gripper, evaluator,
+                                config))
     try:
         out["reconstruction"] = {"cd": reconstruction_cd(model, v, faces, seed=seed)}
     except NoSurfaceError:  # the SDF never crosses zero: no surface to compare
@@ -175,17 +177,16 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     return out
 
 
-def pipeline_metrics(result, cloud: np.ndarray, mesh: kin.Mesh, gripper: str, evaluator,
-                     config: TableConfig) -> dict:
+def pipeline_metrics(result, cloud: np.ndarray, regions: list[np.ndarray], mesh: kin.Mesh,
+                     gripper: str, evaluator, config: TableConfig) -> dict:
     """The pipeline rows of one object: the top arm sets of a part-guided run's kept grasps by
     each ranking, and the share of them in force closure (no valid set: 0, a failure)."""
-    from cgdf.evaluator import grasp_log_success, set_log_success
+    from cgdf.sampling.run import evaluator_ranking
 
     rankings = {"pipeline_energy": {}, "pipeline_exact": {"mesh": mesh}}
     if evaluator is not None:
-        rankings["pipeline_evaluator"] = {
-            "cost": -grasp_log_success(evaluator, cloud, result.object_from_grasp),
-            "score_sets": lambda sets: set_log_success(evaluator, cloud, sets)}
+        rankings["pipeline_evaluator"] = evaluator_ranking(evaluator, cloud,
+                                                           result.object_from_grasp, regions)
     out = {}
     for name, how in rankings.items():
         sets = assemble(result.object_from_grasp, result.e_full, result.kept, gripper=gripper,
@@ -302,19 +303,29 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
               *, splits: tuple[str, ...] = ("test", "test_category"),
               config: TableConfig = TableConfig(),
               max_objects: int | None = None, progress: bool = True,
-              evaluator: str | os.PathLike | None = DEFAULT_EVALUATOR) -> Table:
+              evaluator: str | os.PathLike | None = DEFAULT_EVALUATOR,
+              vcgs_evaluator: str | os.PathLike | None = VCGS_EVALUATOR) -> Table:
     """Runs (or resumes) the protocol and writes ``table.md``, ``table.json`` and
     ``distributions.png`` under ``out``. ``evaluator`` (a checkpoint; ``None``: no evaluator
-    row, and no guidance) ranks the pipeline's arm sets and guides if the config says so."""
-    from cgdf.evaluator import load_evaluator
+    row, and no guidance) ranks the CGDF and SE3Diff models' pipeline arm sets and guides if the
+    config says so; ``vcgs_evaluator`` keeps, ranks and scores the pipeline row of the VCGS
+    models' draws (VCGS's own evaluator by default)."""
     from cgdf.model.checkpoint import model_hash
 
     if evaluator is None and config.evaluator_weight > 0:
         raise ValueError("evaluator guidance needs an evaluator")
     if evaluator is None and config.reseed.needs_evaluator:
         raise ValueError("re-seeding by the evaluator needs an evaluator")
-    judge = None if evaluator is None else load_evaluator(evaluator)[0]
-    judge_hash = None if evaluator is None else model_hash(evaluator)
+    judges = {}  # checkpoint -> (evaluator, hash), each loaded once
+
+    def judge_of(path):
+        from cgdf.evaluator import load_evaluator
+
+        if path is None:
+            return None, None
+        if path not in judges:
+            judges[path] = (load_evaluator(path)[0], model_hash(path))
+        return judges[path]
 
     if max_objects is not None and max_objects < 1:
         raise ValueError(f"max_objects: expected at least 1, got {max_objects}")
@@ -324,7 +335,9 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         label = Path(path).stem
         if label in loaded:
             raise ValueError(f"models: two checkpoints are both named {label!r}")
-        loaded[label] = (*_load_model(path, judge), model_hash(path))
+        model, threshold = _load_model(path, vcgs_evaluator)
+        loaded[label] = (model, threshold, model_hash(path),
+                         judge_of(evaluator if threshold is not None else vcgs_evaluator))
     names = {s: split_names(data, s)[:max_objects] for s in splits}
     for s, n in names.items():
         if not n:
@@ -340,7 +353,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         del settings["reseed"]
     for label, split, i, name in track(tasks, "eval table", enabled=progress):
         cache = out / "objects" / label / split / f"{name}.json"
-        model, threshold, digest = loaded[label]
+        model, threshold, digest, (judge, judge_hash) = loaded[label]
         source = Path(data) / "grasps" / f"{name}.h5"
         stat = source.stat()
         identity = [str(source.resolve()), stat.st_size, stat.st_mtime_ns]
@@ -362,7 +375,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
             cache.parent.mkdir(parents=True, exist_ok=True)
             write_json(cache, {"settings": settings_key, "result": result})
         per_object[(label, split)].append(result)
-    table = Table({label: m.config.arch for label, (m, _, _) in loaded.items()}, list(splits),
+    table = Table({label: m.config.arch for label, (m, *_) in loaded.items()}, list(splits),
                   per_object)
     write_text(out / "table.md", table.markdown())
     write_json(out / "table.json", table.to_json())
@@ -370,17 +383,17 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     return table
 
 
-def _load_model(path: str | os.PathLike, evaluator) -> tuple:
+def _load_model(path: str | os.PathLike, vcgs_evaluator) -> tuple:
     """``(model, δ)`` of a CGDF or SE3Diff checkpoint, ``(model, None)`` of a VCGS one (which
-    needs the evaluator)."""
+    needs an evaluator of its own, ``vcgs_evaluator``)."""
     from cgdf.model.checkpoint import checkpoint_arch, load_model, read_checkpoint
 
     if checkpoint_arch(read_checkpoint(path)) == "vcgs":
         from cgdf.model.vcgs import load_vcgs
 
-        if evaluator is None:
+        if vcgs_evaluator is None:
             raise ValueError(f"{path}: a VCGS model keeps and ranks its grasps by the grasp "
-                             "evaluator; run the table with one")
+                             "evaluator; run the table with one (vcgs_evaluator)")
         return load_vcgs(path)[0], None
     model, meta = load_model(path)
     threshold = meta.get("energy_threshold")
