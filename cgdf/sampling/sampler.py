@@ -239,9 +239,10 @@ def _check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
     if evaluator is not None and evaluator.config.gripper != model.config.gripper:
         raise ValueError(f"the evaluator judges the {evaluator.config.gripper!r} gripper, the "
                          f"model samples for {model.config.gripper!r}")
-    if config.evaluator_weight > 0 and evaluator.config.region_bit:
-        raise ValueError("this evaluator reads target regions (a VCGS evaluator); guidance "
-                         "takes one that judges grasps from the cloud alone")
+    if (config.evaluator_weight > 0 or config.reseed.needs_evaluator) \
+            and evaluator.config.region_bit:
+        raise ValueError("this evaluator reads target regions (a VCGS evaluator); guidance and "
+                         "re-seeding take one that judges grasps from the cloud alone")
 
 
 def _as_cloud(cloud) -> torch.Tensor:

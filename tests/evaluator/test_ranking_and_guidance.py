@@ -72,9 +72,12 @@ def test_a_region_bit_evaluator_ranks_a_cgdf_run_by_region_but_does_not_guide(fi
     assert np.isclose(out.sets[0].score, set_log_success(judge, chair.cloud, best, masks)[0])
     assert not np.isclose(out.sets[0].score,
                           set_log_success(judge, chair.cloud, best, masks[::-1])[0])
-    with pytest.raises(ValueError, match="guidance takes one that judges grasps from the cloud"):
-        sample(model, chair.cloud, regions, replace(config, evaluator_weight=1.0),
-               threshold=1e9, evaluator=judge)
+    from cgdf.sampling.reseed import Reseeding
+
+    for steering in ({"evaluator_weight": 1.0}, {"reseed": Reseeding(at=(3,))}):
+        with pytest.raises(ValueError, match="re-seeding take one that judges grasps from the"):
+            sample(model, chair.cloud, regions, replace(config, **steering), threshold=1e9,
+                   evaluator=judge)
     with pytest.raises(ValueError, match="an unconstrained run has none"):
         run(model, chair.cloud, [], replace(config, guidance="none"), threshold=1e9,
             rank_by="evaluator", evaluator=judge)
