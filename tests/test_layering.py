@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # part and parts of lower rank only. Rank 0 holds leaves that import nothing of ours above kin.
 RANKS = {
     "_kin": 0, "kin": 0, "config_checks": 0, "progress": 0, "commandline": 0, "checkpoints": 0,
-    "outputs": 0,
+    "outputs": 0, "precision": 0,
     "runlog": 1,
     "grasp": 2,
     "objects": 3,

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from cgdf.cli.options import (add_command, defaults, progress_argument, schedule_arguments,
                               schedule_from, seed_argument, start_argument)
+from cgdf.precision import PRECISIONS
 from cgdf.runlog.records import RunSummary
 from cgdf.sampling.job import RANKINGS, RegionRequest, SampleJob
 
@@ -76,6 +77,11 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
                    help="replace existing outputs (the run log, its .h5, --rerun); else refused")
     p.add_argument("--marker-every", type=int, default=d["marker_every"],
                    help="log gripper markers every N steps (exact state is logged every step)")
+    p.add_argument("--precision", default=d["precision"], choices=PRECISIONS,
+                   help="the energy's arithmetic: auto (bf16 where the CPU has AMX or AVX-512 "
+                        "BF16, or on a CUDA GPU with bf16; fp32 elsewhere), fp32, or bf16 "
+                        "(allowed anywhere, with a warning where it is emulated and slow); the "
+                        "run log records the one used")
     start_argument(p)
     schedule_arguments(p)
     seed_argument(p)
@@ -89,7 +95,7 @@ def _job(args: argparse.Namespace, out: Path, regions: RegionRequest, *, rerun: 
                      reject_collisions=reject_collisions, rank=args.rank.replace("-", "_"),
                      evaluator=args.evaluator, evaluator_weight=args.evaluator_guidance,
                      schedule=schedule_from(args), start=args.start,
-                     marker_every=args.marker_every,
+                     marker_every=args.marker_every, precision=args.precision,
                      rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress,
                      input_path=Path(args.input) if getattr(args, "input", None) else None,
                      overwrite=args.overwrite, scale=getattr(args, "scale", 1.0))

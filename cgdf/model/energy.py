@@ -215,7 +215,10 @@ class GraspEnergyModel(nn.Module):
         ``second_order``)."""
         b, g = centers.shape[:2]
         q = self.config.n_points
-        points = centers.unsqueeze(2) + torch.einsum("bgij,qj->bgqi", rotations, self.query_offsets)
+        with torch.autocast(centers.device.type, enabled=False):  # geometry in float32
+            dtype = self.query_offsets.dtype
+            points = centers.to(dtype).unsqueeze(2) + torch.einsum(
+                "bgij,qj->bgqi", rotations.to(dtype), self.query_offsets)
         feats = self.point_features(latent, points.reshape(b, g * q, 3), k,
                                     second_order=second_order)
         e = self.head(feats.reshape(feats.shape[0], g, -1)).squeeze(-1)

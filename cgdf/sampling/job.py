@@ -16,6 +16,8 @@ import numpy as np
 import cgdf
 from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
 from cgdf.diffusion.schedule import LangevinSchedule
+from cgdf.precision import PRECISIONS
+from cgdf.precision import warning as precision_warning
 from cgdf.outputs import check_outputs, require_suffix
 from cgdf.progress import ProgressBar
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord
@@ -80,6 +82,8 @@ class SampleJob:
     """Start in each region's box (``region``) or the object's (``object``, the paper's)."""
     marker_every: int = 1
     """Log gripper markers every N steps (the exact state is logged every step)."""
+    precision: str = "auto"
+    """The energy's arithmetic while sampling (:mod:`cgdf.model.precision`)."""
     rerun: Path | None = None
     """Also save a rerun recording here."""
     spawn: bool = False
@@ -103,6 +107,9 @@ class SampleJob:
             raise ValueError(f"rank: expected one of {RANKINGS}, got {self.rank!r}")
         if self.marker_every < 1:
             raise ValueError(f"marker_every must be >= 1, got {self.marker_every}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"--precision: expected one of {PRECISIONS}, got "
+                             f"{self.precision!r}")
         if not (math.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"--evaluator-guidance must be a finite number >= 0, got "
                              f"{self.evaluator_weight}")
@@ -226,7 +233,10 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     guidance = "none" if not regions else job.guidance
     config = SamplerConfig(n_grasps=job.n_grasps, guidance=guidance, schedule=job.schedule,
                            seed=job.seed, start=job.start,
-                           evaluator_weight=job.evaluator_weight)
+                           evaluator_weight=job.evaluator_weight, precision=job.precision)
+    note = precision_warning(job.precision, model.query_offsets.device.type)
+    if note:
+        print(f"cgdf sample: warning: {note}", file=sys.stderr)
     if job.reject_collisions and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
     metadata = _metadata(job, inp, model.config.gripper, model.config.arch, guidance, specs,

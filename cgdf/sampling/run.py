@@ -11,6 +11,7 @@ from cgdf import kin
 from cgdf.evaluator import GraspEvaluator, grasp_log_success, set_log_success
 from cgdf.grasp import ArmSet, assemble, target_grasps
 from cgdf.model import GraspEnergyModel
+from cgdf import precision as precisions
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary
 from cgdf.sampling.job import RANKINGS
 from cgdf.sampling.sampler import SampleResult, SamplerConfig, sample
@@ -51,8 +52,9 @@ def run(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray],
     gripper = model.config.gripper
     cloud = np.asarray(cloud, dtype=np.float64)
     names = region_names or [f"region_{i}" for i in range(len(regions))]
-    start_run(sink, {**(metadata or {}), "sampler": _config_dict(config), "threshold": threshold},
-              cloud, regions, names, gripper, mesh_arrays)
+    precision = precisions.resolve(config.precision, model.query_offsets.device.type)
+    start_run(sink, {**(metadata or {}), "sampler": _config_dict(config), "threshold": threshold,
+                     "precision": precision}, cloud, regions, names, gripper, mesh_arrays)
     result = sample(model, cloud, regions, config, threshold=threshold, sink=sink,
                     evaluator=evaluator)
     return conclude(result, cloud, regions, names, gripper, sink=sink, mesh=mesh,

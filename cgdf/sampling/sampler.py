@@ -36,11 +36,18 @@ from cgdf.diffusion.score import tangent_gradient
 from cgdf.evaluator import GraspEvaluator
 from cgdf.evaluator.network import success_log_prob
 from cgdf.model import GraspEnergyModel, ShapeLatent, center_rotation_to_pose
+from cgdf import precision as precisions
+from cgdf.model.first_order import energy_and_gradient
 from cgdf.model.noise import K_MIN, sigma
 from cgdf.runlog.records import StepRecord
 
 GUIDANCES = ("none", "part", "naive")
 STARTS = ("region", "object")
+GRADIENTS = ("direct", "autograd")
+"""How the sampler differentiates the energy: :func:`~cgdf.model.first_order.energy_and_gradient`
+(``direct``: by hand, block by block, the steering context only) or autograd through
+:meth:`~cgdf.model.GraspEnergyModel.energy_at` (the reference; the same values up to float
+rounding)."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +65,11 @@ class SamplerConfig:
     evaluator_weight: float = 0.0
     """λ of the evaluator's −log P(success) in the fit steps' energy (0: no evaluator guidance;
     above 0 the sampler needs an evaluator)."""
+    precision: str = "auto"
+    """The energy's arithmetic (:mod:`cgdf.model.precision`): ``auto`` (bf16 autocast where the
+    hardware computes bf16 natively, else fp32), ``fp32`` or ``bf16``."""
+    gradient: str = "direct"
+    """How the energy is differentiated (:data:`GRADIENTS`)."""
 
     def __post_init__(self) -> None:
         if self.guidance not in GUIDANCES:
@@ -66,6 +78,9 @@ class SamplerConfig:
             raise ValueError(f"start: expected one of {STARTS}, got {self.start!r}")
         if self.n_grasps < 1:
             raise ValueError(f"n_grasps must be >= 1, got {self.n_grasps}")
+        precisions.check(self.precision)
+        if self.gradient not in GRADIENTS:
+            raise ValueError(f"gradient: expected one of {GRADIENTS}, got {self.gradient!r}")
         if not (np.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"evaluator_weight must be a finite number >= 0, got "
                              f"{self.evaluator_weight}")
@@ -111,7 +126,9 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
     else:
         c0, r0 = initial_grasps_around(cloud_t.expand(r_count, -1, -1), config.n_grasps, g,
                                        config.margin)
-    energy = _GuidedEnergy(model, full, parts, config.guidance)
+    device = model.query_offsets.device.type
+    energy = _GuidedEnergy(model, full, parts, config.guidance, gradient=config.gradient,
+                           precision=precisions.resolve(config.precision, device))
     if config.evaluator_weight > 0:
         energy.add_evaluator(evaluator, cloud_t, config.evaluator_weight)
 
@@ -134,17 +151,22 @@ class _GuidedEnergy:
     """The energy a guidance mode steers by, plus both branches for the log."""
 
     def __init__(self, model: GraspEnergyModel, full: ShapeLatent, parts: list[ShapeLatent],
-                 guidance: str) -> None:
-        self.model, self.guidance = model, guidance
+                 guidance: str, *, gradient: str = "direct", precision: str = "fp32") -> None:
+        self.model, self.guidance, self.gradient = model, guidance, gradient
+        self.device = model.query_offsets.device.type
+        self.precision = precision
         r = max(1, len(parts))
         self.full = ShapeLatent(full.features.expand(r, *full.features.shape[1:]),
                                 full.center.expand(r, 3))
         self.parts = None
+        self.latent = self.full
         if parts:
             self.parts = ShapeLatent(torch.cat([p.features for p in parts]),
                                      torch.cat([p.center for p in parts]))
-            self.both_latent = ShapeLatent(torch.cat([self.full.features, self.parts.features]),
-                                           torch.cat([self.full.center, self.parts.center]))
+            self.latent = ShapeLatent(torch.cat([self.full.features, self.parts.features]),
+                                      torch.cat([self.full.center, self.parts.center]))
+        # The context that steers: the larger energy (part), P_t (naive) or P (unconstrained).
+        self.steer = {"part": None, "naive": 1}.get(guidance, 0) if parts else 0
         self._last: tuple[torch.Tensor, torch.Tensor] | None = None
         self.evaluator, self.eval_cloud, self.eval_weight = None, None, 0.0
 
@@ -159,39 +181,56 @@ class _GuidedEnergy:
         emb = self.evaluator.embed(self.eval_cloud, poses)
         return -success_log_prob(self.evaluator.grasp_logits(emb))
 
-    def _branches(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
-        """``(e′, e″)`` (``e″`` is NaN without regions); with regions both in one batch."""
+    def _split(self, e: torch.Tensor):
+        """``(e′, e″)`` from the energies of all contexts (``e″`` NaN without regions)."""
+        e = e.float()
         if self.parts is None:
-            e = self.model.energy_at(self.full, c, r, k)
             return e, torch.full_like(e, float("nan"))
-        e = self.model.energy_at(self.both_latent, c, r, k)  # both contexts at the same points
-        return e[: len(c)], e[len(c):]
+        b = self.full.center.shape[0]
+        return e[:b], e[b:]
 
     def both(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
         """``(e′, e″)`` without gradients."""
-        with torch.no_grad():
-            return self._branches(c, r, k)
+        with torch.no_grad(), precisions.autocast(self.precision, self.device):
+            return self._split(self.model.energy_at(self.latent, c, r, k))
 
     def __call__(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
         """Steering energy ``(R, G)`` and its tangent gradient ``(R, G, 6)``: part-guided steers
-        by the larger branch, naive by e″ alone, unconstrained by e′."""
+        by the larger branch, naive by e″ alone, unconstrained by e′; in the fit steps the
+        evaluator's cost is added when there is one."""
+        unit = self.model.config.translation_unit
+        if self.gradient == "direct":
+            with precisions.autocast(self.precision, self.device):
+                e_all, pick, g_c, g_w = energy_and_gradient(self.model, self.latent, c, r, k,
+                                                            self.steer)
+            e_full, e_part = self._split(e_all)
+            e = e_full if self.parts is None else torch.stack([e_full, e_part]).gather(
+                0, pick.unsqueeze(0))[0]
+            grad = torch.cat([unit * g_c, g_w], dim=-1)
+        else:
+            e, grad, (e_full, e_part) = self._autograd(c, r, k)
+        # The fit steps run at k_min (in float32); the last annealed step is far above.
+        if self.evaluator is not None and float(k.max()) < 2 * K_MIN:
+            cost, g_cost = tangent_gradient(
+                lambda cv, rv: self.eval_weight * self._evaluator_cost(cv, rv), c, r, unit)
+            e, grad = e + cost.detach(), grad + g_cost
+        self._last = (e_full, e_part)
+        return e.detach(), grad
+
+    def _autograd(self, c: torch.Tensor, r: torch.Tensor, k: torch.Tensor):
         branches = {}
 
         def steer(cv: torch.Tensor, rv: torch.Tensor) -> torch.Tensor:
-            e_full, e_part = self._branches(cv, rv, k)
-            branches["full"], branches["part"] = e_full.detach(), e_part.detach()
+            with precisions.autocast(self.precision, self.device):
+                e = self.model.energy_at(self.latent, cv, rv, k)
+            e_full, e_part = self._split(e)
+            branches["both"] = (e_full.detach(), e_part.detach())
             if self.guidance == "part":
-                e = torch.maximum(e_full, e_part)
-            else:
-                e = e_part if self.guidance == "naive" else e_full
-            # The fit steps run at k_min (in float32); the last annealed step is far above.
-            if self.evaluator is not None and float(k.max()) < 2 * K_MIN:
-                e = e + self.eval_weight * self._evaluator_cost(cv, rv)
-            return e
+                return torch.maximum(e_full, e_part)
+            return e_part if self.guidance == "naive" else e_full
 
         e, grad = tangent_gradient(steer, c, r, self.model.config.translation_unit)
-        self._last = (branches["full"], branches["part"])
-        return e.detach(), grad
+        return e.float(), grad.float(), branches["both"]
 
     def record(self, state: StepState) -> StepRecord:
         e_full, e_part = self._last  # from the evaluation at exactly these poses
