@@ -1,8 +1,17 @@
 """Sampling benchmarks: 300 part-guided grasps on a procedural chair with the shipped small model,
 with and without the full per-step log, with the grasp evaluator guiding the fit steps and
-ranking the arm sets, the VCGS baseline's sampler (four draws per kept grasp, kept and ranked by
-the evaluator) on the same regions, and the same workload on the paper-size architecture (random
+ranking the arm sets, the energy's gradient by hand (the default) against autograd (the
+reference), the VCGS baseline's sampler (four draws per kept grasp, kept and ranked by the
+evaluator) on the same regions, and the same workload on the paper-size architecture (random
 weights, our code) as the reference.
+
+``--profile`` breaks one logged run down by stage (energy and gradient, the log, the rest) and
+the energy's arithmetic by operator class; ``--compare-precision`` times fp32 against forced
+bf16 side by side; ``--precision`` sets the precision of every CGDF run.
+
+Every variant is run interleaved with the others (``--repeats`` rounds) and reported as the
+median wall time and the median CPU time of this process: on a machine shared with other jobs
+the wall time moves by tens of percent, the CPU time much less.
 
 Run by hand (never part of the tests): ``python bench/bench_sample.py [--model CKPT] [--no-paper]``.
 Goals on the 2-core machine: <= 15 s for 300 grasps with logging, logging overhead <= 10 %.
@@ -19,6 +28,7 @@ import numpy as np
 import torch
 
 from cgdf.model.checkpoint import load_model
+from cgdf.precision import PRECISIONS, detect, resolve
 from cgdf.model import GraspEnergyModel, preset
 from cgdf.objects import make_procedural
 from cgdf.runlog.mcap_log import McapRunLog
@@ -32,18 +42,90 @@ from cgdf.sampling.run import run
 from cgdf.sampling.sampler import SamplerConfig
 
 
-def timed(model, inp, regions, n, log_path: Path | None, evaluator=None,
-          weight: float = 0.0) -> tuple[float, int]:
+def timed(model, inp, regions, n, log_path: Path | None, evaluator=None, weight: float = 0.0,
+          **config) -> tuple[float, float, int]:
+    """Wall seconds, CPU seconds of this process and the log's size of one run."""
     sink = McapRunLog(log_path, overwrite=True) if log_path else None
-    t = time.perf_counter()
-    config = SamplerConfig(n_grasps=n, guidance="part", evaluator_weight=weight)
+    t, cpu = time.perf_counter(), time.process_time()
+    config = SamplerConfig(n_grasps=n, guidance="part", evaluator_weight=weight, **config)
     run(model, inp.cloud, regions, config, threshold=0.0, sink=sink, mesh=inp.mesh(),
         mesh_arrays=(inp.vertices, inp.faces) if log_path else None, evaluator=evaluator,
         rank_by="evaluator" if evaluator is not None else "energy")
     if sink is not None:
         sink.close()
-    seconds = time.perf_counter() - t
-    return seconds, (log_path.stat().st_size if log_path else 0)
+    seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
+    return seconds, cpu, (log_path.stat().st_size if log_path else 0)
+
+
+def interleaved(variants: dict, repeats: int) -> dict:
+    """``{name: (median wall s, median CPU s, last log size)}`` of the variants (callables
+    returning :func:`timed`'s triple), run in turn ``repeats`` times."""
+    runs = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, f in variants.items():
+            runs[name].append(f())
+    return {name: (float(np.median([w for w, _, _ in r])), float(np.median([c for _, c, _ in r])),
+                   r[-1][2]) for name, r in runs.items()}
+
+
+def profile(model, inp, regions, n: int, log: Path, **config) -> None:
+    """One logged run broken down by stage, then the energy's operators by class."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    from cgdf.sampling import sampler
+
+    spent: dict[str, float] = {}
+    states = []
+
+    def clocked(owner, name: str, label: str, keep: bool = False):
+        original = getattr(owner, name)
+
+        def wrapper(*args, **kwargs):
+            if keep and len(states) < 8:
+                states.append(args)
+            t = time.process_time()
+            try:
+                return original(*args, **kwargs)
+            finally:
+                spent[label] = spent.get(label, 0.0) + time.process_time() - t
+        setattr(owner, name, wrapper)
+        return original
+
+    originals = [(sampler._GuidedEnergy, "__call__",
+                  clocked(sampler._GuidedEnergy, "__call__", "energy and gradient", keep=True)),
+                 (McapRunLog, "step", clocked(McapRunLog, "step", "MCAP log, per step")),
+                 (sampler._GuidedEnergy, "record",
+                  clocked(sampler._GuidedEnergy, "record", "step record (poses to numpy)"))]
+    try:
+        _, total, _ = timed(model, inp, regions, n, log, **config)
+    finally:
+        for owner, name, original in originals:
+            setattr(owner, name, original)
+    print(f"  one logged run ({config}): {total:.2f} s of CPU")
+    spent["the rest (updates, encoder, checks)"] = total - sum(spent.values())
+    for label, t in sorted(spent.items(), key=lambda x: -x[1]):
+        print(f"    {label:36s} {t:7.2f} s  {100 * t / total:5.1f} %")
+    classes = {"matmul": ("mm", "addmm", "addmm_", "bmm", "baddbmm", "linear"),
+               "SiLU and its backward": ("silu", "silu_backward"),
+               "tri-plane reads and their backward": ("grid_sampler_2d",
+                                                      "grid_sampler_2d_backward"),
+               "gathers and copies": ("index_select", "index", "copy_", "cat", "stack",
+                                      "index_copy_", "gather", "clone", "contiguous")}
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        for args in states:
+            args[0](*args[1:])
+    by_class: dict[str, float] = {}
+    for event in prof.key_averages():
+        op = event.key.removeprefix("aten::")
+        if not event.key.startswith("aten::"):
+            continue
+        label = next((c for c, ops in classes.items() if op in ops), "other operators")
+        by_class[label] = by_class.get(label, 0.0) + event.self_cpu_time_total
+    whole = sum(by_class.values())
+    print(f"  the energy's operators over {len(states)} evaluations (torch profiler, self CPU):")
+    for label, t in sorted(by_class.items(), key=lambda x: -x[1]):
+        print(f"    {label:36s} {100 * t / whole:5.1f} %")
 
 
 def main() -> None:
@@ -55,36 +137,66 @@ def main() -> None:
     parser.add_argument("--vcgs", default=str(VCGS_MODEL), help="VCGS checkpoint")
     parser.add_argument("--evaluator-guidance", type=float, default=1.0,
                         help="λ of the evaluator variant")
+    parser.add_argument("--precision", default="auto", choices=PRECISIONS,
+                        help="precision of the CGDF runs (auto: %(default)s resolves to "
+                             f"{resolve('auto')} here)")
+    parser.add_argument("--compare-precision", action="store_true",
+                        help="also time logged runs in fp32 against forced bf16")
+    parser.add_argument("--profile", action="store_true",
+                        help="break one logged run down by stage and operator class, then stop")
     parser.add_argument("--no-paper", action="store_true",
                         help="skip the paper-size reference (about 6 minutes)")
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    caps = detect("cpu")
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU {caps}, "
+          f"precision {args.precision} -> {resolve(args.precision)}")
     model, _ = load_model(args.model)
     inp = from_object(make_procedural("chair", 0))
     regions = random_regions(inp.cloud, 2, 100, np.random.default_rng(0))
     per_region = args.n_grasps // 2
     with tempfile.TemporaryDirectory() as tmp:
         timed(model, inp, regions, 8, None)  # warm-up
-        evaluator, _ = load_evaluator(args.evaluator)
         log = Path(tmp) / "run.mcap"
+        if args.profile:
+            print(f"0. profile of {args.n_grasps} part-guided grasps, logged")
+            for gradient in ("autograd", "direct"):
+                profile(model, inp, regions, per_region, log, precision=args.precision,
+                        gradient=gradient)
+            return
+        evaluator, _ = load_evaluator(args.evaluator)
+        p = args.precision
         # Interleaved repeats, medians: single runs on this machine vary by up to 20 %.
-        runs = [(timed(model, inp, regions, per_region, None)[0],
-                 timed(model, inp, regions, per_region, log),
-                 timed(model, inp, regions, per_region, log, evaluator,
-                       args.evaluator_guidance)[0])
-                for _ in range(args.repeats)]
-        bare = float(np.median([b for b, _, _ in runs]))
-        logged = float(np.median([t for _, (t, _), _ in runs]))
-        judged = float(np.median([t for _, _, t in runs]))
-        size = runs[-1][1][1]
+        res = interleaved({
+            "bare": lambda: timed(model, inp, regions, per_region, None, precision=p),
+            "logged": lambda: timed(model, inp, regions, per_region, log, precision=p),
+            "judged": lambda: timed(model, inp, regions, per_region, log, evaluator,
+                                    args.evaluator_guidance, precision=p),
+            "autograd": lambda: timed(model, inp, regions, per_region, log, precision=p,
+                                      gradient="autograd"),
+        }, args.repeats)
+        (bare, bare_cpu, _), (logged, logged_cpu, size) = res["bare"], res["logged"]
+        judged, judged_cpu, _ = res["judged"]
+        auto, auto_cpu, _ = res["autograd"]
         print(f"1. {args.n_grasps} part-guided grasps, 2 regions, 120 steps x 2 updates "
-              f"(small model, {Path(args.model).name}; median of {args.repeats})")
-        print(f"  without log {bare:6.2f} s   with MCAP log {logged:6.2f} s "
-              f"({size / 2**20:.1f} MB)   "
-              f"overhead {100 * (logged / bare - 1):+5.1f} %   goal 15 s -> {15 / logged:.1f}x")
+              f"(small model, {Path(args.model).name}; median of {args.repeats}, wall / CPU)")
+        print(f"  without log {bare:6.2f} / {bare_cpu:6.2f} s   with MCAP log {logged:6.2f} / "
+              f"{logged_cpu:6.2f} s ({size / 2**20:.1f} MB)   "
+              f"overhead {100 * (logged / bare - 1):+5.1f} % / "
+              f"{100 * (logged_cpu / bare_cpu - 1):+5.1f} %   goal 15 s -> {15 / logged:.1f}x")
         print(f"  with the log, evaluator guidance (λ {args.evaluator_guidance}) and ranking "
-              f"{judged:6.2f} s   {judged / logged:.2f}x the logged run   "
+              f"{judged:6.2f} / {judged_cpu:6.2f} s   {judged / logged:.2f}x the logged run   "
               f"goal 15 s -> {15 / judged:.1f}x")
+        print(f"  with the log, autograd's gradient (the reference) {auto:6.2f} / "
+              f"{auto_cpu:6.2f} s   autograd / by hand: {auto / logged:.2f}x wall, "
+              f"{auto_cpu / logged_cpu:.2f}x CPU")
+        if args.compare_precision:
+            res = interleaved({q: (lambda q=q: timed(model, inp, regions, per_region, log,
+                                                     precision=q))
+                               for q in ("fp32", "bf16")}, args.repeats)
+            (f32, f32_cpu, _), (b16, b16_cpu, _) = res["fp32"], res["bf16"]
+            print(f"  with the log, fp32 {f32:6.2f} / {f32_cpu:6.2f} s   bf16 {b16:6.2f} / "
+                  f"{b16_cpu:6.2f} s   bf16 / fp32: {b16 / f32:.2f}x wall, "
+                  f"{b16_cpu / f32_cpu:.2f}x CPU")
         vcgs, _ = load_vcgs(args.vcgs)
         times = []
         for _ in range(args.repeats):
@@ -99,7 +211,7 @@ def main() -> None:
             return
         torch.manual_seed(0)
         paper = GraspEnergyModel.from_config(preset("paper")).eval()
-        reference, _ = timed(paper, inp, regions, per_region, None)
+        reference, _, _ = timed(paper, inp, regions, per_region, None, precision=p)
         print("2. the same workload on the paper-size architecture (random weights)")
         print(f"  paper {reference:6.2f} s   small {bare:6.2f} s   ratio {reference / bare:5.1f}x")
 

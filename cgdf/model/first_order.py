@@ -8,8 +8,8 @@ that do not steer included (their gradient is zero), and keeps every activation 
 alive at once, far beyond the CPU's caches. :func:`energy_and_gradient` computes the same
 function and the same first derivative:
 
-- grasp by grasp block (``chunk_rows`` rows of query points × contexts at a time), so a block's
-  activations stay in cache from its forward pass to its backward pass;
+- block by block of grasps (at most ``chunk_rows`` rows of query points × contexts at a time),
+  so a block's activations stay in cache from its forward pass to its backward pass;
 - backward through the steering context only (a gather of its rows), half the backward work
   with two contexts;
 - with the layers that read the input (the first and the skip layer) applied as one matmul to
@@ -30,9 +30,11 @@ import torch.nn.functional as F
 from cgdf.model.noise import sigma
 from cgdf.model.planes import PLANES
 
-CHUNK_ROWS = 2048
-"""Rows (query points × contexts) per block: a block's activations (128 floats a row for the
-small model) then fit in a 1 MB L2 cache."""
+CHUNK_ROWS = 4096
+"""Rows (query points × contexts) per block, at most: a block's activations (128 floats a row
+for the small model, 2 MB a layer) stay in the last-level cache between its forward and
+backward passes, and a block is large enough that per-op overhead does not dominate (1024,
+2048, 4096 and 8192 rows compared in docs/speed.md)."""
 
 _silu_backward = torch.ops.aten.silu_backward
 _grid_backward = torch.ops.aten.grid_sampler_2d_backward

@@ -18,6 +18,12 @@ With a grasp evaluator (:mod:`cgdf.evaluator`) and ``evaluator_weight`` λ > 0, 
 steer by ``E + λ·(−log P(success | H, P))`` instead: the evaluator's judgement of the grasp from
 the cloud pulls it off colliding and slipping poses while the energy keeps it on its region.
 
+The energy and its gradient come from :func:`cgdf.model.first_order.energy_and_gradient` (by
+hand, in cache-sized blocks, differentiating the steering branch only) unless
+``gradient="autograd"`` asks for autograd through the model; both give the same values up to
+float rounding. ``precision`` (:mod:`cgdf.precision`) runs the energy in bf16 autocast where
+the hardware computes bf16 natively, in fp32 elsewhere.
+
 Every step is handed to a :class:`~cgdf.runlog.sink.StepSink`, so the sampler knows nothing about
 file formats.
 """
