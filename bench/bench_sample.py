@@ -6,8 +6,9 @@ evaluator) on the same regions, and the same workload on the paper-size architec
 weights, our code) as the reference.
 
 ``--profile`` breaks one logged run down by stage (energy and gradient, the log, the rest) and
-the energy's arithmetic by operator class; ``--compare-precision`` times fp32 against forced
-bf16 side by side; ``--precision`` sets the precision of every CGDF run.
+the energy's arithmetic by operator class; ``--calls`` times single evaluations at a run's poses
+(autograd, by hand with several block sizes, two threads); ``--compare-precision`` times fp32
+against forced bf16 side by side; ``--precision`` sets the precision of every CGDF run.
 
 Every variant is run interleaved with the others (``--repeats`` rounds) and reported as the
 median wall time and the median CPU time of this process: on a machine shared with other jobs
@@ -128,6 +129,67 @@ def profile(model, inp, regions, n: int, log: Path, **config) -> None:
         print(f"    {label:36s} {100 * t / whole:5.1f} %")
 
 
+def per_call(model, inp, regions, n: int, rounds: int) -> None:
+    """One evaluation (energy and gradient of every grasp) at the poses of a real run, the
+    variants interleaved: autograd, by hand with blocks of several sizes, and two threads."""
+    from functools import partial
+
+    from cgdf.diffusion.schedule import LangevinSchedule
+    from cgdf.model import first_order
+    from cgdf.sampling import sampler
+
+    states, original = [], sampler._GuidedEnergy.__call__
+
+    def keep(self, c, r, k):
+        states.append((self, c, r, k))
+        return original(self, c, r, k)
+
+    sampler._GuidedEnergy.__call__ = keep
+    try:
+        short = LangevinSchedule(steps=14, fit_steps=10, inner_steps=1)
+        sampler.sample(model, inp.cloud, regions, SamplerConfig(n_grasps=n, schedule=short),
+                       threshold=0.0)
+    finally:
+        sampler._GuidedEnergy.__call__ = original
+    states = states[::3]  # 8 evaluations from the first annealed step to the last fit step
+    threads = torch.get_num_threads()
+
+    def variant(gradient: str, rows: int = first_order.CHUNK_ROWS, n_threads: int = 1):
+        def call(energy, c, r, k):
+            torch.set_num_threads(n_threads)
+            sampler.energy_and_gradient = partial(first_order.energy_and_gradient,
+                                                  chunk_rows=rows)
+            energy.gradient = gradient
+            energy(c, r, k)
+        return call
+
+    variants = {"autograd": variant("autograd"), "by hand, 4096-row blocks": variant("direct"),
+                **{f"by hand, {rows}-row blocks": variant("direct", rows)
+                   for rows in (1024, 2048, 8192)},
+                "autograd, 2 threads": variant("autograd", n_threads=2),
+                "by hand, 2 threads": variant("direct", n_threads=2)}
+    cpu = {name: [] for name in variants}
+    wall = {name: [] for name in variants}
+    try:
+        for _ in range(rounds):
+            for state in states:
+                for name, f in variants.items():
+                    t, c = time.perf_counter(), time.process_time()
+                    f(*state)
+                    cpu[name].append(time.process_time() - c)
+                    wall[name].append(time.perf_counter() - t)
+    finally:
+        sampler.energy_and_gradient = first_order.energy_and_gradient
+        torch.set_num_threads(threads)
+    print(f"  one evaluation of {2 * n} grasps x 2 contexts at {len(states)} poses of a run, "
+          f"{rounds} interleaved rounds (median ms; autograd / this, median of pairs)")
+    for name in variants:
+        r_cpu = np.median(np.array(cpu["autograd"]) / np.array(cpu[name]))
+        r_wall = np.median(np.array(wall["autograd"]) / np.array(wall[name]))
+        print(f"    {name:28s} CPU {1e3 * np.median(cpu[name]):7.1f}  wall "
+              f"{1e3 * np.median(wall[name]):7.1f}   {r_cpu:5.2f}x CPU {r_wall:5.2f}x wall")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(DEFAULT_MODEL))
@@ -144,6 +206,9 @@ def main() -> None:
                         help="also time logged runs in fp32 against forced bf16")
     parser.add_argument("--profile", action="store_true",
                         help="break one logged run down by stage and operator class, then stop")
+    parser.add_argument("--calls", action="store_true",
+                        help="time single evaluations (autograd, by hand with several block "
+                             "sizes, two threads) at a run's poses, then stop")
     parser.add_argument("--no-paper", action="store_true",
                         help="skip the paper-size reference (about 6 minutes)")
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
@@ -157,6 +222,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         timed(model, inp, regions, 8, None)  # warm-up
         log = Path(tmp) / "run.mcap"
+        if args.calls:
+            print(f"0. single evaluations, {args.n_grasps} part-guided grasps")
+            per_call(model, inp, regions, per_region, args.repeats)
+            return
         if args.profile:
             print(f"0. profile of {args.n_grasps} part-guided grasps, logged")
             for gradient in ("autograd", "direct"):

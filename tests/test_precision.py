@@ -1,6 +1,6 @@
 """The sampler's precision policy: the decision on capability flags, the detection on this
-machine, bf16 agreeing with fp32 on the shipped model, and both precisions through the sampler
-and the command line (recorded in the run log)."""
+machine, bf16 agreeing with fp32 on the shipped model, and both precisions (and both gradients)
+through the sampler and the command line (recorded in the run log)."""
 
 from __future__ import annotations
 
@@ -23,10 +23,12 @@ from cgdf.sampling.sampler import SamplerConfig
 from tests.model.test_first_order import _contexts, _grasps, _reference
 
 ENERGY_TOLERANCE = 0.05
-"""bf16 against fp32: ``|Δe| ≤ 0.05 (1 + |e|)`` (measured: at most 0.014 on these poses)."""
+"""bf16 against fp32: ``|Δe| ≤ 0.05 (1 + |e|)`` (measured on these poses: ``|Δe|`` at most
+0.014, 1.1 % of ``1 + |e|``)."""
 GRADIENT_TOLERANCE = {"direct": 0.05, "autograd": 0.15}
 """bf16 against fp32: each grasp's ``|Δ∇E|`` within this share of the poses' RMS gradient norm
-(measured: 2.3 % by hand, 9.8 % by autograd, which keeps more of its arithmetic in bf16)."""
+(measured: 0.7 % on these poses both ways; on 36 other poses of the same object at most 2.3 %
+by hand and 9.8 % through autograd, whose backward runs more of its arithmetic in bf16)."""
 
 
 def test_auto_picks_bf16_only_where_the_hardware_computes_it():
@@ -115,7 +117,7 @@ def test_both_precisions_run_through_the_sampler(gradient):
     assert not np.array_equal(out["fp32"], out["bf16"])
 
 
-def test_sample_command_records_and_warns_about_its_precision(tmp_path, capsys):
+def test_sample_command_records_its_precision_and_gradient(tmp_path, capsys):
     from cgdf.cli import main
 
     obj = make_procedural("stool", 3)
@@ -128,9 +130,15 @@ def test_sample_command_records_and_warns_about_its_precision(tmp_path, capsys):
     assert ("emulated" in err) == (not precision.detect("cpu").native_bf16)
     back = read_run(tmp_path / "run.mcap")
     assert back.metadata["precision"] == "bf16" and back.metadata["sampler"]["precision"] == "bf16"
-    assert main(args) == 0
+    assert back.metadata["sampler"]["gradient"] == "direct"
+    assert main(args + ["--gradient", "autograd"]) == 0
     assert "emulated" not in capsys.readouterr().err
-    assert read_run(tmp_path / "run.mcap").metadata["precision"] == precision.resolve("auto")
-    with pytest.raises(SystemExit):
-        main(args + ["--precision", "fp16"])
-    assert "invalid choice: 'fp16'" in capsys.readouterr().err
+    back = read_run(tmp_path / "run.mcap")
+    assert back.metadata["precision"] == precision.resolve("auto")
+    assert back.metadata["sampler"]["gradient"] == "autograd"
+    for flag, value in (("--precision", "fp16"), ("--gradient", "numeric")):
+        with pytest.raises(SystemExit):
+            main(args + [flag, value])
+        assert f"invalid choice: '{value}'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="gradient: expected one of"):
+        SamplerConfig(gradient="numeric")

@@ -10,7 +10,7 @@ from cgdf.cli.options import (add_command, defaults, progress_argument, schedule
                               schedule_from, seed_argument, start_argument)
 from cgdf.precision import PRECISIONS
 from cgdf.runlog.records import RunSummary
-from cgdf.sampling.job import RANKINGS, RegionRequest, SampleJob
+from cgdf.sampling.job import GRADIENTS, RANKINGS, RegionRequest, SampleJob
 
 
 def register(sub) -> None:
@@ -82,6 +82,10 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
                         "BF16, or on a CUDA GPU with bf16; fp32 elsewhere), fp32, or bf16 "
                         "(allowed anywhere, with a warning where it is emulated and slow); the "
                         "run log records the one used")
+    p.add_argument("--gradient", default=d["gradient"], choices=GRADIENTS,
+                   help="how the energy is differentiated: by hand, block by block, the "
+                        "steering branch only (direct), or autograd through the model (the "
+                        "reference; the same values up to rounding, slower)")
     start_argument(p)
     schedule_arguments(p)
     seed_argument(p)
@@ -96,6 +100,7 @@ def _job(args: argparse.Namespace, out: Path, regions: RegionRequest, *, rerun: 
                      evaluator=args.evaluator, evaluator_weight=args.evaluator_guidance,
                      schedule=schedule_from(args), start=args.start,
                      marker_every=args.marker_every, precision=args.precision,
+                     gradient=args.gradient,
                      rerun=rerun, spawn=spawn, seed=args.seed, progress=not args.no_progress,
                      input_path=Path(args.input) if getattr(args, "input", None) else None,
                      overwrite=args.overwrite, scale=getattr(args, "scale", 1.0))

@@ -26,6 +26,11 @@ from cgdf.sampling.inputs import SampleInput
 from cgdf.sampling.part_names import match_part
 from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, select
 
+GRADIENTS = ("direct", "autograd")
+"""How the sampler differentiates the energy: :func:`~cgdf.model.first_order.energy_and_gradient`
+(``direct``: by hand, block by block, the steering context only) or autograd through
+:meth:`~cgdf.model.GraspEnergyModel.energy_at` (the reference; the same values up to float
+rounding)."""
 RANKINGS = ("energy", "force_closure", "evaluator")
 """How arm sets are ranked: summed energy, the mesh's force closure, or the grasp evaluator."""
 
@@ -83,7 +88,9 @@ class SampleJob:
     marker_every: int = 1
     """Log gripper markers every N steps (the exact state is logged every step)."""
     precision: str = "auto"
-    """The energy's arithmetic while sampling (:mod:`cgdf.model.precision`)."""
+    """The energy's arithmetic while sampling (:mod:`cgdf.precision`)."""
+    gradient: str = "direct"
+    """How the sampler differentiates the energy (:data:`GRADIENTS`)."""
     rerun: Path | None = None
     """Also save a rerun recording here."""
     spawn: bool = False
@@ -107,6 +114,8 @@ class SampleJob:
             raise ValueError(f"rank: expected one of {RANKINGS}, got {self.rank!r}")
         if self.marker_every < 1:
             raise ValueError(f"marker_every must be >= 1, got {self.marker_every}")
+        if self.gradient not in GRADIENTS:
+            raise ValueError(f"--gradient: expected one of {GRADIENTS}, got {self.gradient!r}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"--precision: expected one of {PRECISIONS}, got "
                              f"{self.precision!r}")
@@ -233,7 +242,8 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     guidance = "none" if not regions else job.guidance
     config = SamplerConfig(n_grasps=job.n_grasps, guidance=guidance, schedule=job.schedule,
                            seed=job.seed, start=job.start,
-                           evaluator_weight=job.evaluator_weight, precision=job.precision)
+                           evaluator_weight=job.evaluator_weight, precision=job.precision,
+                           gradient=job.gradient)
     note = precision_warning(job.precision, model.query_offsets.device.type)
     if note:
         print(f"cgdf sample: warning: {note}", file=sys.stderr)

@@ -46,14 +46,10 @@ from cgdf import precision as precisions
 from cgdf.model.first_order import energy_and_gradient
 from cgdf.model.noise import K_MIN, sigma
 from cgdf.runlog.records import StepRecord
+from cgdf.sampling.job import GRADIENTS
 
 GUIDANCES = ("none", "part", "naive")
 STARTS = ("region", "object")
-GRADIENTS = ("direct", "autograd")
-"""How the sampler differentiates the energy: :func:`~cgdf.model.first_order.energy_and_gradient`
-(``direct``: by hand, block by block, the steering context only) or autograd through
-:meth:`~cgdf.model.GraspEnergyModel.energy_at` (the reference; the same values up to float
-rounding)."""
 
 
 @dataclass(frozen=True)
