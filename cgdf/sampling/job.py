@@ -16,6 +16,8 @@ import numpy as np
 import cgdf
 from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL, VCGS_EVALUATOR
 from cgdf.diffusion.schedule import LangevinSchedule
+from cgdf.precision import PRECISIONS
+from cgdf.precision import warning as precision_warning
 from cgdf.outputs import check_outputs, require_suffix
 from cgdf.progress import ProgressBar
 from cgdf.runlog.records import RunEnd, RunInfo, RunSummary, StepRecord
@@ -25,6 +27,11 @@ from cgdf.sampling.part_names import match_part
 from cgdf.sampling.regions import RegionSpec, random_regions, read_region_file, select
 from cgdf.sampling.reseed import Reseeding
 
+GRADIENTS = ("direct", "autograd")
+"""How the sampler differentiates the energy: :func:`~cgdf.model.first_order.energy_and_gradient`
+(``direct``: by hand, block by block, the steering context only) or autograd through
+:meth:`~cgdf.model.GraspEnergyModel.energy_at` (the reference; the same values up to float
+rounding)."""
 RANKINGS = ("energy", "force_closure", "evaluator")
 """How arm sets are ranked: summed energy, the mesh's force closure, or the grasp evaluator."""
 
@@ -84,6 +91,10 @@ class SampleJob:
     """Start in each region's box (``region``) or the object's (``object``, the paper's)."""
     marker_every: int = 1
     """Log gripper markers every N steps (the exact state is logged every step)."""
+    precision: str = "auto"
+    """The energy's arithmetic while sampling (:mod:`cgdf.precision`)."""
+    gradient: str = "direct"
+    """How the sampler differentiates the energy (:data:`GRADIENTS`)."""
     rerun: Path | None = None
     """Also save a rerun recording here."""
     spawn: bool = False
@@ -107,6 +118,11 @@ class SampleJob:
             raise ValueError(f"rank: expected one of {RANKINGS}, got {self.rank!r}")
         if self.marker_every < 1:
             raise ValueError(f"marker_every must be >= 1, got {self.marker_every}")
+        if self.gradient not in GRADIENTS:
+            raise ValueError(f"--gradient: expected one of {GRADIENTS}, got {self.gradient!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"--precision: expected one of {PRECISIONS}, got "
+                             f"{self.precision!r}")
         if not (math.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"--evaluator-guidance must be a finite number >= 0, got "
                              f"{self.evaluator_weight}")
@@ -234,7 +250,11 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     guidance = "none" if not regions else job.guidance
     config = SamplerConfig(n_grasps=job.n_grasps, guidance=guidance, schedule=job.schedule,
                            seed=job.seed, start=job.start,
-                           evaluator_weight=job.evaluator_weight, reseed=job.reseed)
+                           evaluator_weight=job.evaluator_weight, precision=job.precision,
+                           gradient=job.gradient, reseed=job.reseed)
+    note = precision_warning(job.precision, model.query_offsets.device.type)
+    if note:
+        print(f"cgdf sample: warning: {note}", file=sys.stderr)
     if job.reject_collisions and not inp.has_mesh:
         raise ValueError(f"--reject-collisions needs a mesh; {inp.name} is a point cloud")
     metadata = _metadata(job, inp, model.config.gripper, model.config.arch, guidance, specs,
