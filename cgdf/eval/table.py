@@ -127,7 +127,7 @@ def vcgs_object_metrics(model, path: str | os.PathLike, config: TableConfig, see
                       seed=seed).result
     run = RunGrasps(result.object_from_grasp, result.kept, cloud, regions,
                     np.zeros((0, config.regions), int), mesh, gripper)
-    out = {"object": f.mesh.name,
+    out = {"object": f.mesh.name, "dataset_arms": dataset_arms_on_regions(f, cloud, regions),
            "constrained": evaluate(run, ("tg", "fc", "gsr", "se"), mu=config.mu,
                                    lift=config.lift, workers=config.workers)}
     out.update(pipeline_metrics(result, cloud, regions, mesh, gripper, evaluator, config))
@@ -163,7 +163,7 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
                          mesh, gripper)
 
     kw = dict(mu=config.mu, lift=config.lift, workers=config.workers)
-    out = {"object": f.mesh.name,
+    out = {"object": f.mesh.name, "dataset_arms": dataset_arms_on_regions(f, cloud, regions),
            "unconstrained": evaluate(run("none", config.regions * config.n_grasps),
                                      ("fc", "gsr", "se"), **kw),
            "constrained": evaluate(run("part", config.n_grasps), ("tg", "fc", "gsr", "se"), **kw),
@@ -361,19 +361,17 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
                                    "object": identity, "evaluator": judge_hash},
                                   sort_keys=True, default=str)
         result = _cached(cache, settings_key, config.regions)
-        fresh = result is None
-        if fresh:
+        if result is None:
             if threshold is None:  # VCGS
                 result = vcgs_object_metrics(model, source, config, config.seed + i, judge)
             else:
                 result = object_metrics(model, threshold, source, config, seed=config.seed + i,
                                         evaluator=judge)
-        if "dataset_arms" not in result:  # results cached before it was counted get it too
-            f, _, cloud, regions = _object(source, config, config.seed + i)
-            result["dataset_arms"] = dataset_arms_on_regions(f, cloud, regions)
-        if fresh:
             cache.parent.mkdir(parents=True, exist_ok=True)
             write_json(cache, {"settings": settings_key, "result": result})
+        elif "dataset_arms" not in result:  # cached before it was counted: count it now
+            f, _, cloud, regions = _object(source, config, config.seed + i)
+            result["dataset_arms"] = dataset_arms_on_regions(f, cloud, regions)
         per_object[(label, split)].append(result)
     table = Table({label: m.config.arch for label, (m, *_) in loaded.items()}, list(splits),
                   per_object)

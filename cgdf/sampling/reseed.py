@@ -9,6 +9,7 @@ or the steering energy at the smallest noise (``by="energy"``); lower is better 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -62,7 +63,7 @@ def reseed(centers: torch.Tensor, rotations: torch.Tensor, score: torch.Tensor, 
     if not 0 < keep <= 1:
         raise ValueError(f"re-seeding keeps a share in (0, 1], got {keep}")
     b, g = score.shape
-    n_keep = max(1, min(g, int(-(-keep * g // 1))))
+    n_keep = max(1, min(g, math.ceil(keep * g)))
     if n_keep == g:
         return centers, rotations
     order = torch.argsort(score, dim=1, stable=True)

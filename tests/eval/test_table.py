@@ -25,10 +25,12 @@ def test_the_table_runs_and_resumes_by_object(fitted_chair, chair_only, tmp_path
     cache = out / "objects" / "model" / "test" / "chair_000000.json"
     doc = json.loads(cache.read_text())
     doc["result"]["constrained"]["tg"] = 0.123  # a value the sampler cannot produce with 8 grasps
+    counted = doc["result"].pop("dataset_arms")  # as cached before the count existed
     cache.write_text(json.dumps(doc))
     again = run_table([fitted_chair], chair_only, out, splits=("test",), config=QUICK,
                       progress=False)
     assert again.means()[("model", "test")]["constrained/tg"] == 0.123  # resumed, not rerun
+    assert again.per_object[("model", "test")][0]["dataset_arms"] == counted  # counted on reading
     md = (out / "table.md").read_text()
     assert "| 12.3 |" in md and "91.86" in md  # ours beside the paper's TG
     other = run_table([fitted_chair], chair_only, out, splits=("test",),
