@@ -1,9 +1,10 @@
 """Sampler settings side by side on the validation objects: part-guided sampling with the
 shipped model under each named setting (any :class:`~cgdf.sampling.sampler.SamplerConfig`
-fields, ``reseed`` as a dict), and per object TG, the failure taxonomy's class shares, the
-sampled pairs' friction-cone FC, the share of distinct grasp centers (rounded to 1 cm) and the
-FC of the top 10 arm sets by each ranking (the eval table's pipeline rows). Every setting sees
-the same clouds and regions. Run by hand:
+fields, ``reseed`` as a dict; ``evaluator``, a checkpoint path, replaces ``--evaluator`` for
+that setting's guidance, re-seeding and ranking), and per object TG, the failure taxonomy's
+class shares, the sampled pairs' friction-cone FC, the share of distinct grasp centers (rounded
+to 1 cm) and the FC of the top 10 arm sets by each ranking (the eval table's pipeline rows).
+Every setting sees the same clouds and regions. Run by hand:
 
     OMP_NUM_THREADS=1 python tools/sweep_sampler.py --data data/proc120 --seed 0 \\
         --settings '{"plain": {}, "guided": {"evaluator_weight": 1},
@@ -41,6 +42,7 @@ def one_run(model, evaluator, delta: float, path, setting: dict, seed: int, n: i
     cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, 1000, rng)
     regions = random_regions(cloud, 2, 100, rng)
     fields = dict(setting)
+    fields.pop("evaluator", None)
     if "reseed" in fields:
         fields["reseed"] = Reseeding(**fields["reseed"])
     start = time.perf_counter()
@@ -70,10 +72,12 @@ def main() -> None:
     args = parser.parse_args()
     settings = json.loads(args.settings)
     model, meta = load_model(DEFAULT_MODEL)
-    evaluator, _ = load_evaluator(args.evaluator)
+    evaluators = {path: load_evaluator(path)[0] for path in
+                  {s.get("evaluator", args.evaluator) for s in settings.values()}}
     rows: dict[str, list[dict]] = {}
     for i, name in enumerate(split_names(args.data, args.split)):
         for label, setting in settings.items():
+            evaluator = evaluators[setting.get("evaluator", args.evaluator)]
             rec = one_run(model, evaluator, meta["energy_threshold"],
                           f"{args.data}/grasps/{name}.h5", setting, args.seed + i, args.n_grasps)
             rows.setdefault(label, []).append(rec)

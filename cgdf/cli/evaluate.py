@@ -13,6 +13,7 @@ from cgdf.cli.options import (add_command, defaults, lift_arguments, lift_from,
                               schedule_arguments, schedule_from, seed_argument, start_argument,
                               subcommands)
 from cgdf.eval.table import TableConfig
+from cgdf.sampling.job import GRADIENTS
 from cgdf.outputs import check_outputs, require_suffix
 
 
@@ -74,6 +75,10 @@ def register(sub) -> None:
     table.add_argument("--evaluator-guidance", type=float, default=d["evaluator_weight"],
                        metavar="LAMBDA",
                        help="guide the constrained runs' fit steps by the evaluator (0: off)")
+    table.add_argument("--gradient", default=d["gradient"], choices=GRADIENTS,
+                       help="how the sampler differentiates the energy: by hand in blocks "
+                            "(direct) or by autograd, the reference the tables before it were "
+                            "sampled with (their cached results resume under autograd only)")
     start_argument(table)
     schedule_arguments(table)
     reseed_arguments(table)
@@ -149,7 +154,7 @@ def _eval_table(args: argparse.Namespace) -> int:
         raise ValueError(f"--arms must be >= 2 (arm sets), got {args.arms}")
     config = TableConfig(n_grasps=args.n_grasps, schedule=schedule_from(args), start=args.start,
                          mu=args.mu, regions=args.arms, evaluator_weight=args.evaluator_guidance,
-                         reseed=reseed_from(args),
+                         reseed=reseed_from(args), gradient=args.gradient,
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
     if args.no_evaluator and args.evaluator is not None:
         raise ValueError("--evaluator and --no-evaluator: choose one")

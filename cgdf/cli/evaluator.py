@@ -8,8 +8,9 @@ import argparse
 import shlex
 from pathlib import Path
 
-from cgdf.checkpoints import DEFAULT_MODEL
-from cgdf.cli.options import add_command, defaults, progress_argument, seed_argument, subcommands
+from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
+from cgdf.cli.options import (add_command, defaults, progress_argument, reseed_arguments,
+                              reseed_from, seed_argument, subcommands)
 from cgdf.train.evaluator_config import DatasetLabelSettings, EvaluatorTrainConfig, LabelSettings
 
 
@@ -59,6 +60,14 @@ def register(sub) -> None:
                            help=f"part-guided grasps per region and object ({s['part_grasps']})")
     generator.add_argument("--free-grasps", type=int, default=None,
                            help=f"unconstrained grasps per object ({s['free_grasps']})")
+    generator.add_argument("--evaluator", type=Path, default=None,
+                           help="the evaluator that guides and re-seeds the generator's runs "
+                                f"(default: {DEFAULT_EVALUATOR.name}), for labels of the poses "
+                                "the guided sampler reaches")
+    generator.add_argument("--evaluator-guidance", type=float, default=None, metavar="LAMBDA",
+                           help="evaluator guidance of the part-guided runs' fit steps "
+                                f"({s['evaluator_weight']}: none)")
+    reseed_arguments(label)
     d = defaults(DatasetLabelSettings)
     dataset = label.add_argument_group("--source dataset")
     dataset.add_argument("--regions", type=Path, default=None, metavar="DIR",
@@ -70,7 +79,12 @@ def register(sub) -> None:
     progress_argument(label)
     label.set_defaults(func=_label)
     train = add_command(evsub, "train", "train the grasp evaluator on labelled grasps")
-    train.add_argument("--labels", required=True, type=Path, help="from `cgdf evaluator label`")
+    train.add_argument("--labels", required=True, type=Path, nargs="+",
+                       help="from `cgdf evaluator label`; several directories train on all "
+                            "their objects' labels")
+    train.add_argument("--init", type=Path, default=None, metavar="EVALUATOR",
+                       help="start from this evaluator's weights (fine-tuning; its sizes are "
+                            "kept) instead of random ones")
     train.add_argument("--val", type=Path, default=None,
                        help="held-out labels to validate on (e.g. of the val split)")
     train.add_argument("--out", required=True, type=Path,
@@ -94,8 +108,11 @@ def _label(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    reseed = reseed_from(args)
     generator_options = {"--model": args.model, "--part-grasps": args.part_grasps,
-                         "--free-grasps": args.free_grasps}
+                         "--free-grasps": args.free_grasps, "--evaluator": args.evaluator,
+                         "--evaluator-guidance": args.evaluator_guidance,
+                         "--reseed": reseed.at or None}
     dataset_options = {"--regions": args.regions, **{
         "--" + n.replace("_", "-"): getattr(args, n) for n, _ in _DATASET_OPTIONS}}
     common = dict(split=args.split, seed=args.seed, workers=args.workers,
@@ -104,11 +121,20 @@ def _label(args: argparse.Namespace) -> int:
     if args.source == "generator":
         _refuse(dataset_options, "--source dataset")
         given = {k: v for k, v in (("part_grasps", args.part_grasps),
-                                   ("free_grasps", args.free_grasps)) if v is not None}
+                                   ("free_grasps", args.free_grasps),
+                                   ("evaluator_weight", args.evaluator_guidance))
+                 if v is not None}
+        settings = LabelSettings(**given, reseed=reseed)
+        if args.evaluator is not None and not settings.needs_evaluator:
+            raise ValueError("--evaluator guides the labelled runs: give --evaluator-guidance "
+                             "above 0 or --reseed STEPS with it")
         model = args.model or DEFAULT_MODEL
-        files = make_labels(model, args.data, args.out, settings=LabelSettings(**given),
-                            **common)
+        evaluator = args.evaluator or DEFAULT_EVALUATOR
+        files = make_labels(model, args.data, args.out, settings=settings, **common,
+                            evaluator_path=evaluator if settings.needs_evaluator else None)
         what = f"the generator {model}'s samples"
+        if settings.needs_evaluator:
+            what += f", guided by {evaluator}"
     else:
         _refuse(generator_options, "--source generator")
         given = {n: getattr(args, n) for n, _ in _DATASET_OPTIONS if getattr(args, n) is not None}
@@ -138,14 +164,16 @@ def _train(args: argparse.Namespace) -> int:
         grasps_per_object=args.grasps_per_object, pairs_per_object=args.pairs_per_object,
         lr=args.lr, set_weight=args.set_weight, eval_every=args.eval_every,
         max_minutes=args.max_minutes, seed=args.seed)
-    command = ["cgdf", "evaluator", "train", "--labels", str(args.labels), "--out", str(args.out)]
+    command = ["cgdf", "evaluator", "train", "--labels", *map(str, args.labels),
+               "--out", str(args.out)]
     command += ["--val", str(args.val)] if args.val is not None else []
+    command += ["--init", str(args.init)] if args.init is not None else []
     for name, _ in _TRAIN_OPTIONS:  # every setting, defaults included: the run's full recipe
         command += ["--" + name.replace("_", "-"), str(getattr(args, name))]
     command = shlex.join(command + ["--seed", str(args.seed)]
                          + (["--region-bit"] if args.region_bit else []))
     path = train_evaluator(args.labels, args.out, val=args.val, config=config,
                            evaluator_config=EvaluatorConfig(region_bit=args.region_bit),
-                           progress=not args.no_progress, command=command)
+                           progress=not args.no_progress, command=command, init=args.init)
     print(f"{path}: the evaluator (history in {args.out / 'history.json'})")
     return 0

@@ -101,6 +101,9 @@ class TableConfig:
     """Re-seeding between steps, in every run (unconstrained, part-guided and naive alike)."""
     top_sets: int = 10
     """Arm sets per object the pipeline rows score."""
+    gradient: str = "direct"
+    """How the sampler differentiates the energy (:attr:`cgdf.sampling.sampler.SamplerConfig.
+    gradient`); tables cached before the choice existed were sampled with ``autograd``."""
 
 
 def _object(path: str | os.PathLike, config: TableConfig, seed: int):
@@ -150,7 +153,8 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     def run(guidance: str, n: int):
         weight = config.evaluator_weight if guidance == "part" else 0.0
         cfg = SamplerConfig(n_grasps=n, guidance=guidance, schedule=config.schedule, seed=seed,
-                            start=config.start, evaluator_weight=weight, reseed=config.reseed)
+                            start=config.start, evaluator_weight=weight, reseed=config.reseed,
+                            gradient=config.gradient)
         result = samples[guidance] = sample(
             model, cloud, None if guidance == "none" else regions, cfg, threshold=threshold,
             evaluator=evaluator)
@@ -351,6 +355,8 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     settings = {k: v for k, v in asdict(config).items() if k != "workers"}
     if not config.reseed.at:  # results from before re-seeding existed stay valid
         del settings["reseed"]
+    if config.gradient == "autograd":  # results from before the choice were sampled so
+        del settings["gradient"]
     for label, split, i, name in track(tasks, "eval table", enabled=progress):
         cache = out / "objects" / label / split / f"{name}.json"
         model, threshold, digest, (judge, judge_hash) = loaded[label]

@@ -26,9 +26,10 @@ import torch
 from torch.nn.functional import binary_cross_entropy_with_logits as bce
 from torch.nn.functional import logsigmoid
 
-from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, save_evaluator
+from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, load_evaluator, save_evaluator
 from cgdf.evaluator.network import success_log_prob
 from cgdf.grasp import random_rotations
+from cgdf.model.checkpoint import model_hash
 from cgdf.objects.surface import sample_surface
 from cgdf.outputs import write_json
 from cgdf.progress import ProgressBar
@@ -186,16 +187,32 @@ def validate(evaluator: GraspEvaluator, objects: list[ObjectLabels], *, top: int
     return out
 
 
-def train_evaluator(labels: str | Path, out: str | Path, *, val: str | Path | None = None,
+def train_evaluator(labels: str | Path | list, out: str | Path, *,
+                    val: str | Path | None = None,
                     config: EvaluatorTrainConfig = EvaluatorTrainConfig(),
                     evaluator_config: EvaluatorConfig = EvaluatorConfig(),
-                    progress: bool = True, command: str | None = None) -> Path:
-    """Trains an evaluator on the labels under ``labels`` and writes ``out/evaluator.pt`` (at
-    every validation and at the end) and ``out/history.json``; returns the checkpoint's path."""
-    objects = read_label_dir(labels)
+                    progress: bool = True, command: str | None = None,
+                    init: str | Path | None = None) -> Path:
+    """Trains an evaluator on the labels under ``labels`` (one directory or several) and writes
+    ``out/evaluator.pt`` (at every validation and at the end) and ``out/history.json``; returns
+    the checkpoint's path. ``init`` is an evaluator checkpoint to start from; its sizes replace
+    ``evaluator_config``'s, whose ``region_bit`` it must share."""
+    roots = [labels] if isinstance(labels, (str, Path)) else list(labels)
+    if not roots:
+        raise ValueError("train_evaluator: no label directories")
+    objects = [o for root in roots for o in read_label_dir(root)]
     val_objects = read_label_dir(val) if val is not None else []
+    start, start_meta = None, {}
+    if init is not None:
+        start, start_meta = load_evaluator(init)
+        if start.config.region_bit != evaluator_config.region_bit:
+            has = "with" if start.config.region_bit else "without"
+            wants = "with" if evaluator_config.region_bit else "without"
+            raise ValueError(f"{init}: an evaluator {has} the region bit cannot start one "
+                             f"{wants} it")
+        evaluator_config = start.config
     if evaluator_config.region_bit:
-        for root, group in ((labels, objects), (val, val_objects)):
+        for root, group in ((", ".join(map(str, roots)), objects), (val, val_objects)):
             without = [o.attrs.get("object", "?") for o in group if not o.has_regions]
             if without:
                 raise ValueError(f"{root}: {len(without)} objects' labels hold no regions (e.g. "
@@ -206,14 +223,21 @@ def train_evaluator(labels: str | Path, out: str | Path, *, val: str | Path | No
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     evaluator = GraspEvaluator(evaluator_config)
+    if start is not None:
+        evaluator.load_state_dict(start.state_dict())
     optimiser = torch.optim.AdamW(evaluator.parameters(), lr=config.lr,
                                   weight_decay=config.weight_decay)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=config.steps,
                                                    pct_start=0.05)
     ways = sorted({o.attrs.get("source", "generator") for o in objects})
-    lineage = {"labels": str(labels), "val": None if val is None else str(val),
+    lineage = {"labels": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
+               "val": None if val is None else str(val),
                "train_config": asdict(config), "command": command,
-               "label_settings": _label_settings(labels),
+               "label_settings": _label_settings(roots[0]) if len(roots) == 1
+               else [_label_settings(r) for r in roots],
+               "init": None if init is None else {
+                   "path": str(init), "hash": model_hash(init),
+                   "step": start_meta.get("step"), "command": start_meta.get("command")},
                "label_source": "+".join(ways)}  # "generator" (CGDF's way) or "dataset" (VCGS's)
     history, started, path = [], time.monotonic(), out / "evaluator.pt"
     with ProgressBar("evaluator", config.steps, enabled=progress) as bar:

@@ -5,7 +5,9 @@ dataclasses: the command line reads their defaults without loading torch)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
+
+from cgdf.sampling.reseed import Reseeding
 
 
 @dataclass(frozen=True)
@@ -28,11 +30,35 @@ class LabelSettings:
     random_pairs: int = 256
     """Random pairs among all grasps, and as many again among the good ones."""
     start: str = "region"
+    evaluator_weight: float = 0.0
+    """Evaluator guidance λ of the part-guided runs (0: none). Above 0, or with ``reseed``, the
+    generator samples as the guided sampler does, with an evaluator (the labeller's
+    ``evaluator``): its labels then hold the poses that evaluator steers grasps to, its own
+    false positives among them."""
+    reseed: Reseeding = field(default_factory=Reseeding)
+    """Re-seeding of every run (the unconstrained ones unguided, as the eval table does)."""
+
+    @property
+    def needs_evaluator(self) -> bool:
+        return self.evaluator_weight > 0 or self.reseed.needs_evaluator
+
+    def key(self) -> dict:
+        """The settings as the labels record them; the sampler's guidance and re-seeding only
+        when used, so labels made before they existed keep their key."""
+        d = asdict(self)
+        if self.evaluator_weight == 0:
+            del d["evaluator_weight"]
+        if not self.reseed.at:
+            del d["reseed"]
+        return d
 
     def __post_init__(self) -> None:
         for name in ("part_grasps", "free_grasps", "regions", "region_size", "cloud_points"):
             if getattr(self, name) < 1:
                 raise ValueError(f"label settings: {name} must be >= 1, got {getattr(self, name)}")
+        if not (math.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
+            raise ValueError(f"label settings: evaluator_weight must be a finite number >= 0, "
+                             f"got {self.evaluator_weight}")
 
 
 @dataclass(frozen=True)

@@ -3,10 +3,11 @@ ways: the generator's own samples (CGDF's evaluator) or the dataset's grasps on 
 with perturbed and random negatives (VCGS's, ``--source dataset``).
 
 **The generator's samples.** Per object (``cgdf evaluator label``): a surface cloud and random
-target regions as the sampler
-sees them, part-guided and unconstrained runs of the generator, and of each run its final grasps
-plus snapshots at some fit steps (near misses the ranking and the guidance will meet) and one
-random perturbation of every final grasp. Each grasp is labelled collision / contacts / antipodal
+target regions as the sampler sees them, part-guided and unconstrained runs of the generator
+(plain, or guided and re-seeded by an evaluator as the settings ask, for labels of the poses the
+guided sampler reaches), and of each run its final grasps plus snapshots at some fit steps (near
+misses the ranking and the guidance will meet) and one random perturbation of every final
+grasp. Each grasp is labelled collision / contacts / antipodal
 (:func:`cgdf.grasp.check_grasps`); arm pairs (the sampled ones, random ones, and random ones among
 the good single grasps, so that closed pairs are not rare) by the friction-cone force closure of
 their four contacts.
@@ -101,8 +102,9 @@ def region_flags(labels: ObjectLabels, cloud: np.ndarray) -> np.ndarray:
 
 
 def label_object(model, threshold: float, path: str | os.PathLike, settings: LabelSettings,
-                 seed: int) -> ObjectLabels:
-    """Runs the generator on the object of grasp file ``path`` and labels what it produced."""
+                 seed: int, evaluator=None) -> ObjectLabels:
+    """Runs the generator on the object of grasp file ``path`` and labels what it produced;
+    ``evaluator`` guides and re-seeds the runs as ``settings`` ask."""
     from cgdf.sampling.sampler import SamplerConfig, sample
 
     f = read_grasp_file(path)
@@ -122,9 +124,11 @@ def label_object(model, threshold: float, path: str | os.PathLike, settings: Lab
 
     for guidance, n in (("part", settings.part_grasps), ("none", settings.free_grasps)):
         snaps = _Snapshots(settings.snapshot_steps)
-        config = SamplerConfig(n_grasps=n, guidance=guidance, seed=seed, start=settings.start)
+        weight = settings.evaluator_weight if guidance == "part" else 0.0
+        config = SamplerConfig(n_grasps=n, guidance=guidance, seed=seed, start=settings.start,
+                               evaluator_weight=weight, reseed=settings.reseed)
         result = sample(model, cloud, regions if guidance == "part" else None, config,
-                        threshold=threshold, sink=snaps)
+                        threshold=threshold, sink=snaps, evaluator=evaluator)
         final = result.object_from_grasp
         if guidance == "none":  # two halves pair up, as the eval's unconstrained pairs
             final = final.reshape(2, -1, 4, 4)
@@ -333,23 +337,32 @@ def _settings_of(path: Path) -> str | None:
 def make_labels(model_path: str | os.PathLike, data: str | os.PathLike, out: str | os.PathLike,
                 *, split: str = "train", settings: LabelSettings = LabelSettings(), seed: int = 0,
                 workers: int = 1, max_objects: int | None = None,
-                progress: bool = True, overwrite: bool = False) -> list[Path]:
+                progress: bool = True, overwrite: bool = False,
+                evaluator_path: str | os.PathLike | None = None) -> list[Path]:
     """Labels the generator's samples on every object of ``split`` under ``out/labels``
     (resuming: objects whose file holds the same settings are skipped); returns the files.
+    ``evaluator_path`` is the evaluator that guides and re-seeds the runs when ``settings``
+    ask for it (its hash joins the settings).
 
     Raises:
         ValueError: ``out`` holds labels made with other settings (or another generator) and
-            ``overwrite`` is false.
+            ``overwrite`` is false; the settings need an evaluator and none is given.
     """
     from cgdf.model.checkpoint import model_hash
 
+    if settings.needs_evaluator and evaluator_path is None:
+        raise ValueError("labelling with evaluator guidance or re-seeding by the evaluator "
+                         "needs an evaluator")
     names = _split_objects(data, split, max_objects)
-    key = json.dumps({**asdict(settings), "model": model_hash(model_path), "seed": seed},
-                     sort_keys=True)
-    doc = {"model": str(model_path), "data": str(data), "split": split,
+    used = str(evaluator_path) if settings.needs_evaluator else None
+    made_by = {"model": model_hash(model_path)}
+    if used is not None:
+        made_by["evaluator"] = model_hash(used)
+    key = json.dumps({**settings.key(), **made_by, "seed": seed}, sort_keys=True)
+    doc = {"model": str(model_path), "evaluator": used, "data": str(data), "split": split,
            "settings": json.loads(key)}
     jobs = {n: ("generator", (str(model_path), str(Path(data) / "grasps" / f"{n}.h5"), settings,
-                              derive_seed(seed, n))) for n in names}
+                              derive_seed(seed, n), used)) for n in names}
     return _label_all(out, key, doc, jobs, workers=workers, progress=progress,
                       overwrite=overwrite)
 
@@ -431,17 +444,24 @@ def _label_one(way: str, args: tuple, out: str, key: str) -> str:
     return out
 
 
-def _label_generated(model_path: str, source: str, settings: LabelSettings,
-                     seed: int) -> ObjectLabels:
+def _label_generated(model_path: str, source: str, settings: LabelSettings, seed: int,
+                     evaluator_path: str | None = None) -> ObjectLabels:
     import torch
 
+    from cgdf.evaluator import load_evaluator
     from cgdf.model.checkpoint import load_model
 
     torch.set_num_threads(int(os.environ.get("RAYON_NUM_THREADS", "1")))
     if model_path not in _models:
         _models[model_path] = load_model(model_path)
     model, meta = _models[model_path]
-    return label_object(model, float(meta["energy_threshold"]), source, settings, seed)
+    evaluator = None
+    if evaluator_path is not None:
+        if evaluator_path not in _models:
+            _models[evaluator_path] = load_evaluator(evaluator_path)
+        evaluator = _models[evaluator_path][0]
+    return label_object(model, float(meta["energy_threshold"]), source, settings, seed,
+                        evaluator)
 
 
 def _run(jobs: list[tuple], workers: int):

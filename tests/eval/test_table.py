@@ -43,6 +43,11 @@ def test_the_table_runs_and_resumes_by_object(fitted_chair, chair_only, tmp_path
     (arms,) = [r["dataset_arms"] for r in reseeded.per_object[("model", "test")]]
     assert len(arms) == 2 and all(a > 0 for a in arms)  # the chair's good arms reach both
     assert json.loads((out / "table.json").read_text())["models"] == {"model": "cgdf"}
+    assert json.loads(json.loads(cache.read_text())["settings"])["gradient"] == "direct"
+    run_table([fitted_chair], chair_only, out, splits=("test",),
+              config=replace(QUICK, gradient="autograd"), progress=False)
+    # Sampled by autograd, a result keys as those cached before the choice existed did.
+    assert "gradient" not in json.loads(json.loads(cache.read_text())["settings"])
 
 
 def test_aggregate_averages_objects_and_counts_missing_surfaces():

@@ -197,6 +197,54 @@ def test_label_then_train_commands_resume_and_record_their_lineage(fitted_chair,
     assert "no label files" in capsys.readouterr().err
 
 
+def test_guided_labels_then_a_fine_tune_on_two_label_directories(fitted_chair, tiny_data,
+                                                                  slab_evaluator, tmp_path,
+                                                                  capsys):
+    """Labels of the guided sampler's poses (the evaluator's own false positives among them),
+    and an evaluator fine-tuned from another on those and the plain labels together."""
+    from cgdf.cli import main
+    from cgdf.train.evaluator_config import LabelSettings
+    from cgdf.train.evaluator_data import make_labels, read_labels
+
+    common = ["--data", str(tiny_data), "--model", str(fitted_chair), "--part-grasps", "3",
+              "--free-grasps", "6", "--max-objects", "1", "--no-progress"]
+    plain, guided = tmp_path / "plain", tmp_path / "guided"
+    assert main(["evaluator", "label", "--out", str(plain), *common]) == 0
+    assert main(["evaluator", "label", "--out", str(guided), *common, "--evaluator",
+                 str(slab_evaluator), "--evaluator-guidance", "1", "--reseed", "49"]) == 0
+    capsys.readouterr()
+    settings = json.loads((guided / "labels.json").read_text())["settings"]
+    assert settings["evaluator_weight"] == 1 and settings["reseed"]["at"] == [49]
+    assert len(settings["evaluator"]) == 16
+    assert "evaluator_weight" not in LabelSettings().key()  # plain labels keep their old key
+    a, b = (read_labels(d / "labels" / "chair_000000.h5") for d in (plain, guided))
+    assert a.object_from_grasp.shape == b.object_from_grasp.shape
+    assert not np.allclose(a.object_from_grasp, b.object_from_grasp)  # another sampler's poses
+    assert main(["evaluator", "label", "--out", str(tmp_path / "x"), *common, "--evaluator",
+                 str(slab_evaluator)]) == 2
+    assert "--evaluator-guidance above 0 or --reseed" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="needs an evaluator"):
+        make_labels(fitted_chair, tiny_data, tmp_path / "y",
+                    settings=LabelSettings(evaluator_weight=1), max_objects=1, progress=False)
+
+    run = tmp_path / "run"
+    train = ["evaluator", "train", "--labels", str(plain), str(guided), "--out", str(run),
+             "--steps", "1", "--eval-every", "1", "--batch-objects", "2", "--lr", "1e-12",
+             "--init", str(slab_evaluator), "--no-progress"]
+    assert main(train) == 0
+    tuned, meta = load_evaluator(run / "evaluator.pt")
+    start, _ = load_evaluator(slab_evaluator)
+    for name, value in start.state_dict().items():  # one step at a vanishing rate: the start
+        assert np.allclose(tuned.state_dict()[name], value, atol=1e-6), name
+    assert meta["labels"] == [str(plain), str(guided)]
+    assert [s["settings"].get("evaluator_weight") for s in meta["label_settings"]] == [None, 1]
+    assert meta["init"]["path"] == str(slab_evaluator) and meta["init"]["step"] == 500
+    assert f"--labels {plain} {guided} " in meta["command"]
+    assert main(train[:-3] + ["--out", str(tmp_path / "bit"), "--region-bit", "--init",
+                              str(slab_evaluator), "--no-progress"]) == 2
+    assert "without the region bit cannot start one with it" in capsys.readouterr().err
+
+
 def test_the_eval_tables_pipeline_rows(fitted_chair, slab_evaluator, chair_only, tmp_path):
     from cgdf.eval.table import TableConfig, run_table
 
