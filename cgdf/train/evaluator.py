@@ -222,9 +222,7 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    evaluator = GraspEvaluator(evaluator_config)
-    if start is not None:
-        evaluator.load_state_dict(start.state_dict())
+    evaluator = start if start is not None else GraspEvaluator(evaluator_config)
     optimiser = torch.optim.AdamW(evaluator.parameters(), lr=config.lr,
                                   weight_decay=config.weight_decay)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=config.steps,
