@@ -27,6 +27,9 @@ _TRAIN_OPTIONS = (  # (EvaluatorTrainConfig field, help); defaults are the field
     ("pairs_per_object", "labelled arm pairs per object and step"),
     ("lr", "peak learning rate"),
     ("set_weight", "weight of the pairs' force-closure loss"),
+    ("adversarial_grasps", "drawn grasps per object and step that first climb the evaluator "
+                           "on the step's cloud and are labelled where they end (0: none)"),
+    ("adversarial_steps", "climbing steps of those grasps"),
     ("eval_every", "steps between validations and checkpoints"),
     ("max_minutes", "stop with a checkpoint after this wall time (0: no limit)"),
 )
@@ -94,6 +97,12 @@ def register(sub) -> None:
     train.add_argument("--region-bit", action="store_true",
                        help="the cloud's points carry whether they are in the grasp's target "
                             "region (VCGS's evaluator; needs --source dataset labels)")
+    train.add_argument("--local-points", type=int, default=None,
+                       help="cloud points each grasp reads, those nearest its gripper's axis "
+                            "(default: the evaluator config's)")
+    train.add_argument("--surface-normals", action="store_true",
+                       help="the cloud's points carry the surface's normal line there, "
+                            "estimated from the cloud (so the surface between samples is seen)")
     t = defaults(EvaluatorTrainConfig)
     for name, text in _TRAIN_OPTIONS:
         train.add_argument("--" + name.replace("_", "-"), type=type(t[name]), default=t[name],
@@ -162,18 +171,27 @@ def _train(args: argparse.Namespace) -> int:
     config = EvaluatorTrainConfig(
         steps=args.steps, batch_objects=args.batch_objects,
         grasps_per_object=args.grasps_per_object, pairs_per_object=args.pairs_per_object,
-        lr=args.lr, set_weight=args.set_weight, eval_every=args.eval_every,
+        lr=args.lr, set_weight=args.set_weight, adversarial_grasps=args.adversarial_grasps,
+        adversarial_steps=args.adversarial_steps, eval_every=args.eval_every,
         max_minutes=args.max_minutes, seed=args.seed)
+    sizes = {} if args.local_points is None else {"local_points": args.local_points}
+    if sizes and args.init is not None:
+        raise ValueError("--local-points: a fine-tune keeps the sizes of its --init")
+    evaluator_config = EvaluatorConfig(region_bit=args.region_bit,
+                                       surface_normals=args.surface_normals, **sizes)
     command = ["cgdf", "evaluator", "train", "--labels", *map(str, args.labels),
                "--out", str(args.out)]
     command += ["--val", str(args.val)] if args.val is not None else []
     command += ["--init", str(args.init)] if args.init is not None else []
     for name, _ in _TRAIN_OPTIONS:  # every setting, defaults included: the run's full recipe
         command += ["--" + name.replace("_", "-"), str(getattr(args, name))]
-    command = shlex.join(command + ["--seed", str(args.seed)]
-                         + (["--region-bit"] if args.region_bit else []))
+    command += ["--seed", str(args.seed)]
+    command += ["--local-points", str(args.local_points)] if sizes else []
+    command += ["--region-bit"] if args.region_bit else []
+    command += ["--surface-normals"] if args.surface_normals else []
+    command = shlex.join(command)
     path = train_evaluator(args.labels, args.out, val=args.val, config=config,
-                           evaluator_config=EvaluatorConfig(region_bit=args.region_bit),
+                           evaluator_config=evaluator_config,
                            progress=not args.no_progress, command=command, init=args.init)
     print(f"{path}: the evaluator (history in {args.out / 'history.json'})")
     return 0

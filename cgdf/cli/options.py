@@ -55,11 +55,11 @@ def reseed_arguments(p: argparse.ArgumentParser) -> None:
                    help="after these outer steps (comma-separated, 0-based; e.g. 49,59,69 in "
                         "the annealed stage), replace each region's worst grasps by jittered "
                         "copies of its best; none: never")
-    g.add_argument("--reseed-keep", type=float, default=d.keep, metavar="SHARE",
-                   help="the share of each region's grasps a re-seeding keeps")
-    g.add_argument("--reseed-by", default=d.by, choices=SCORES,
+    g.add_argument("--reseed-keep", type=float, default=None, metavar="SHARE",
+                   help=f"the share of each region's grasps a re-seeding keeps (default {d.keep})")
+    g.add_argument("--reseed-by", default=None, choices=SCORES,
                    help="rank grasps by the grasp evaluator (from the cloud alone) or by the "
-                        "energy")
+                        f"energy (default {d.by})")
 
 
 def reseed_from(args: argparse.Namespace) -> Reseeding:
@@ -72,7 +72,12 @@ def reseed_from(args: argparse.Namespace) -> Reseeding:
         except ValueError:
             raise ValueError(f"--reseed takes comma-separated step numbers or none, got "
                              f"{args.reseed!r}") from None
-    return Reseeding(at=steps, keep=args.reseed_keep, by=args.reseed_by)
+    shape = {k: v for k, v in (("keep", args.reseed_keep), ("by", args.reseed_by))
+             if v is not None}
+    if shape and not steps:
+        raise ValueError("--reseed-keep and --reseed-by shape the re-seeding of --reseed STEPS; "
+                         "without it there is none")
+    return Reseeding(at=steps, **shape)
 
 
 def lift_arguments(p: argparse.ArgumentParser) -> None:

@@ -4,7 +4,8 @@ A grasp is judged by what the cloud looks like from its gripper: the ``local_poi
 points nearest the gripper's axis (the approach line from its stem to its fingertips, so palm
 and fingers are covered as well as the space between the jaws), in the gripper frame relative to
 the grasp center and scaled by the gripper's size, each with its distance to the center and,
-when the config asks for it, whether it lies in the target region. A PointNet (a shared point
+when the config asks for it, whether it lies in the target region and the cloud's surface
+normal there (``surface_normals``, see :func:`cloud_normals`). A PointNet (a shared point
 MLP, max- and mean-pooled) turns them into the grasp's embedding; a head reads three logits from
 it: the gripper collides, both jaws make contact, and both contacts are antipodal within the
 friction cone. An arm set's logit (force closure of all its contacts) comes from its arms'
@@ -41,6 +42,12 @@ class EvaluatorConfig:
     set_hidden: int = 64
     region_bit: bool = False
     """Points carry whether they are in the target region (the VCGS evaluator's input)."""
+    surface_normals: bool = False
+    """Points carry the surface's normal line there, estimated from the cloud itself
+    (:func:`cloud_normals`): the surface between samples as tangent planes, so a gripper that
+    crosses it between two samples is seen crossing it."""
+    normal_neighbours: int = 10
+    """Cloud points (itself included) that estimate each point's normal."""
 
     def __post_init__(self) -> None:
         if self.gripper not in kin.GRIPPERS:
@@ -49,6 +56,9 @@ class EvaluatorConfig:
         for name in ("local_points", "point_hidden", "head_hidden", "set_hidden"):
             if getattr(self, name) < 1:
                 raise ValueError(f"evaluator: {name} must be >= 1, got {getattr(self, name)}")
+        if self.normal_neighbours < 3:
+            raise ValueError(f"evaluator: normal_neighbours must be >= 3 (a plane), got "
+                             f"{self.normal_neighbours}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -79,7 +89,7 @@ class GraspEvaluator(nn.Module):
         lows = [p.center[1] - p.half_extents[1] for p in hand.parts]
         highs = [p.center[1] + p.half_extents[1] for p in hand.parts]
         self.axis = (min(lows), max(highs))  # the gripper's extent along its approach (m)
-        point_in = 4 + int(c.region_bit)
+        point_in = 4 + int(c.region_bit) + 4 * int(c.surface_normals)
         self.points = _mlp(point_in, c.point_hidden // 2, c.point_hidden, c.point_hidden)
         self.embed_dim = 2 * c.point_hidden
         self.grasp_head = _mlp(self.embed_dim, c.head_hidden, len(LOGITS))
@@ -87,10 +97,13 @@ class GraspEvaluator(nn.Module):
         self.set_head = _mlp(2 * c.set_hidden, c.set_hidden, 1)
 
     def local_features(self, cloud: torch.Tensor, poses: torch.Tensor,
-                       region: torch.Tensor | None = None) -> torch.Tensor:
+                       region: torch.Tensor | None = None,
+                       normals: torch.Tensor | None = None) -> torch.Tensor:
         """``(B, G, local_points, F)`` point features of grasps ``poses (B, G, 4, 4)`` on
         ``cloud (B, N, 3)``. ``region``: in-region flags of the cloud's points when the config
-        reads them, ``(B, N)`` for all grasps or ``(B, G, N)`` for each grasp its own."""
+        reads them, ``(B, N)`` for all grasps or ``(B, G, N)`` for each grasp its own.
+        ``normals``: the cloud's :func:`cloud_normals` when the config reads them (computed
+        here when not given)."""
         if self.config.region_bit and region is None:
             raise ValueError("this evaluator reads target regions: pass the region mask")
         rot, trans = poses[..., :3, :3], poses[..., :3, 3]
@@ -115,12 +128,39 @@ class GraspEvaluator(nn.Module):
                 raise ValueError(f"region: expected shape ({b}, {n}) or ({b}, {g}, {n}), got "
                                  f"{tuple(region.shape)}")
             feats.append(torch.gather(flags, 2, nearest).unsqueeze(-1))
+        if self.config.surface_normals:
+            feats += self._normal_features(cloud, normals, nearest, rot, offset)
         return torch.cat(feats, dim=-1)
 
+    def _normal_features(self, cloud, normals, nearest, rot, offset) -> list[torch.Tensor]:
+        """Each local point's normal line in the gripper's frame, turned to face the grasp
+        center (an estimated normal has no sign), and the center's distance to its plane."""
+        if normals is None:
+            normals = cloud_normals(cloud, self.config.normal_neighbours)
+        if normals.shape != cloud.shape:
+            raise ValueError(f"normals: expected the cloud's shape {tuple(cloud.shape)}, got "
+                             f"{tuple(normals.shape)}")
+        b, g, k = nearest.shape
+        n = torch.gather(normals[:, None].expand(b, g, -1, 3), 2,
+                         nearest.unsqueeze(-1).expand(-1, -1, -1, 3))
+        n = torch.einsum("bgkj,bgjl->bgkl", n, rot)
+        along = (offset * n).sum(dim=-1, keepdim=True)  # the point's height above the center
+        n = torch.where(along > 0, -n, n)
+        return [n, along.abs() / self.scale]
+
+    def normals_of(self, cloud: torch.Tensor) -> torch.Tensor | None:
+        """The cloud's normals when this evaluator reads them (``None`` otherwise), to compute
+        once for many calls of :meth:`embed` on the same cloud."""
+        if not self.config.surface_normals:
+            return None
+        return cloud_normals(cloud, self.config.normal_neighbours)
+
     def embed(self, cloud: torch.Tensor, poses: torch.Tensor,
-              region: torch.Tensor | None = None) -> torch.Tensor:
-        """``(B, G, embed_dim)`` embeddings of the grasps."""
-        h = self.points(self.local_features(cloud, poses, region))
+              region: torch.Tensor | None = None,
+              normals: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B, G, embed_dim)`` embeddings of the grasps (``normals``: see
+        :meth:`local_features`)."""
+        h = self.points(self.local_features(cloud, poses, region, normals))
         return torch.cat([h.amax(dim=2), h.mean(dim=2)], dim=-1)
 
     def grasp_logits(self, embedding: torch.Tensor) -> torch.Tensor:
@@ -139,6 +179,21 @@ class GraspEvaluator(nn.Module):
         where = torch.cat([(grasp_center - center) / size, rot[..., 0], rot[..., 1]], dim=-1)
         arms = self.arm(torch.cat([embedding, where], dim=-1))
         return self.set_head(torch.cat([arms.mean(dim=2), arms.amax(dim=2)], dim=-1))[..., 0]
+
+
+def cloud_normals(cloud: torch.Tensor, neighbours: int = 10) -> torch.Tensor:
+    """Unit normal lines ``(B, N, 3)`` of ``cloud (B, N, 3)``: per point, the direction of
+    least spread of its ``neighbours`` nearest cloud points (itself included); the sign is
+    arbitrary. Needs only the cloud, so it holds wherever the evaluator runs."""
+    with torch.no_grad():
+        k = min(neighbours, cloud.shape[1])
+        near = torch.cdist(cloud, cloud).topk(k, dim=-1, largest=False).indices  # (B, N, k)
+        b, n = near.shape[:2]
+        pts = cloud[torch.arange(b)[:, None, None], near]  # (B, N, k, 3)
+        centred = pts - pts.mean(dim=2, keepdim=True)
+        cov = centred.transpose(-1, -2) @ centred  # (B, N, 3, 3)
+        cov = cov + 1e-12 * torch.eye(3, dtype=cloud.dtype)
+        return torch.linalg.eigh(cov.double()).eigenvectors[..., 0].to(cloud.dtype)
 
 
 def success_log_prob(logits: torch.Tensor) -> torch.Tensor:
@@ -178,8 +233,9 @@ def grasp_log_success(evaluator: GraspEvaluator, cloud, poses, region_mask=None,
     c, region = _cloud_tensor(evaluator, cloud, region_mask)
     out = []
     with torch.no_grad():
+        normals = evaluator.normals_of(c)
         for start in range(0, len(flat), batch):
-            emb = evaluator.embed(c, flat[None, start:start + batch], region)
+            emb = evaluator.embed(c, flat[None, start:start + batch], region, normals)
             out.append(success_log_prob(evaluator.grasp_logits(emb))[0])
     values = torch.cat(out) if out else torch.zeros(0)
     return values.double().numpy().reshape(shape)
@@ -221,6 +277,7 @@ def set_log_success(evaluator: GraspEvaluator, cloud, sets, region_mask=None, *,
     c, region = _cloud_tensor(evaluator, cloud, region_mask, arms=k)
     out = []
     with torch.no_grad():
+        normals = evaluator.normals_of(c)
         for start in range(0, len(s), batch):
             block = torch.as_tensor(s[start:start + batch])
             n = block.shape[0]
@@ -228,7 +285,8 @@ def set_log_success(evaluator: GraspEvaluator, cloud, sets, region_mask=None, *,
             if region is not None:  # each arm its own region's flags
                 flags = region.expand(k, -1)[None, None].expand(1, n, k, -1).reshape(
                     1, n * k, -1)
-            emb = evaluator.embed(c, block.reshape(1, n * k, 4, 4), flags).view(1, n, k, -1)
+            emb = evaluator.embed(c, block.reshape(1, n * k, 4, 4), flags, normals).view(
+                1, n, k, -1)
             arms = success_log_prob(evaluator.grasp_logits(emb)).sum(dim=-1)
             closure = logsigmoid(evaluator.set_logit(emb, block[None], c))
             out.append((arms + closure)[0])

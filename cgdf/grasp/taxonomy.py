@@ -4,7 +4,8 @@ against the exact mesh, and the step of the run at which its final class set in.
 Classes, first match wins:
 
 - ``off_target``: the grasp center is farther than 6 cm from its region (the TG test fails);
-- ``floating``: on target, but the center is farther than 2 cm from the object's surface;
+- ``floating``: on target, but the center is in the air, farther than 2 cm from the object's
+  surface (a center inside the object is not: a thick part between the jaws puts it there);
 - ``colliding``: near the surface, but the gripper intersects or lies inside the object;
 - ``no_contact``: collision-free, but the jaws close without touching a surface on each pad;
 - ``slipping``: both pads touch, but a contact normal lies outside the friction cone of the
@@ -25,7 +26,8 @@ from cgdf.grasp.targets import TARGET_DISTANCE, target_grasps
 
 CLASSES = ("off_target", "floating", "colliding", "no_contact", "slipping", "fine")
 SURFACE_DISTANCE = 0.02
-"""How near (m) a grasp center must be to the surface not to count as ``floating``."""
+"""How near (m) a grasp center outside the object must be to its surface not to count as
+``floating``."""
 
 
 def classify(mesh: kin.Mesh, object_from_grasp: np.ndarray, region_points: np.ndarray, *,
@@ -38,10 +40,11 @@ def classify(mesh: kin.Mesh, object_from_grasp: np.ndarray, region_points: np.nd
     shape = poses.shape[:-2]
     flat = poses.reshape(-1, 4, 4)
     on_target = target_grasps(flat, region_points, gripper=gripper, distance=target_distance)
-    _, distance, _ = mesh.closest_point(grasp_centers(flat, gripper))
+    centers = grasp_centers(flat, gripper)
+    _, distance, _ = mesh.closest_point(centers)
+    in_air = (distance > surface_distance) & ~mesh.contains(centers)
     check = check_grasps(mesh, flat, gripper=gripper, mu=mu)
-    failures = (~on_target, distance > surface_distance, check.collision, ~check.contacts,
-                ~check.antipodal)
+    failures = (~on_target, in_air, check.collision, ~check.contacts, ~check.antipodal)
     label = np.full(len(flat), CLASSES.index("fine"))
     for index in reversed(range(len(failures))):  # the first failure that holds wins
         label[failures[index]] = index

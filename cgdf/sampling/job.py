@@ -226,7 +226,7 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     from cgdf.runlog.rerun_log import RerunRunLog
     from cgdf.sampling.output import write_samples
     from cgdf.sampling.run import run
-    from cgdf.sampling.sampler import SamplerConfig
+    from cgdf.sampling.sampler import SamplerConfig, check_evaluator
 
     vcgs = checkpoint_arch(read_checkpoint(job.model)) == "vcgs"
     check_outputs({"--out": job.out, "the grasps file": job.samples_path, "--rerun": job.rerun},
@@ -252,6 +252,7 @@ def run_job(job: SampleJob, inp: SampleInput) -> RunSummary:
                            seed=job.seed, start=job.start,
                            evaluator_weight=job.evaluator_weight, precision=job.precision,
                            gradient=job.gradient, reseed=job.reseed)
+    check_evaluator(model, evaluator, config)  # before the log opens: nothing left behind
     note = precision_warning(job.precision, model.query_offsets.device.type)
     if note:
         print(f"cgdf sample: warning: {note}", file=sys.stderr)

@@ -120,7 +120,7 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
     if constrained == (config.guidance == "none"):
         raise ValueError("unconstrained sampling takes guidance 'none' and no regions; "
                          "'part' and 'naive' need at least one region")
-    _check_evaluator(model, evaluator, config)
+    check_evaluator(model, evaluator, config)
     model.eval()
     with torch.no_grad():
         full = model.encode(cloud_t)
@@ -185,6 +185,7 @@ class _GuidedEnergy:
         self.steer = {"part": None, "naive": 1}.get(guidance, 0) if parts else 0
         self._last: tuple[torch.Tensor, torch.Tensor] | None = None
         self.evaluator, self.eval_cloud, self.eval_weight = None, None, 0.0
+        self.eval_normals = None
 
     def add_evaluator(self, evaluator: GraspEvaluator, cloud: torch.Tensor,
                       weight: float) -> None:
@@ -192,10 +193,12 @@ class _GuidedEnergy:
         weight 0, where the evaluator only scores grasps for re-seeding)."""
         self.evaluator, self.eval_weight = evaluator, weight
         self.eval_cloud = cloud.expand(self.full.center.shape[0], -1, -1)
+        normals = evaluator.normals_of(cloud)
+        self.eval_normals = None if normals is None else normals.expand_as(self.eval_cloud)
 
     def _evaluator_cost(self, c: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         poses = center_rotation_to_pose(c, r, self.model.grasp_center)
-        emb = self.evaluator.embed(self.eval_cloud, poses)
+        emb = self.evaluator.embed(self.eval_cloud, poses, normals=self.eval_normals)
         return -success_log_prob(self.evaluator.grasp_logits(emb))
 
     def score(self, c: torch.Tensor, r: torch.Tensor, by: str) -> torch.Tensor:
@@ -271,8 +274,9 @@ class _GuidedEnergy:
             grad_norm=state.grad_norm.numpy())
 
 
-def _check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
-                     config: SamplerConfig) -> None:
+def check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
+                    config: SamplerConfig) -> None:
+    """Refuses an evaluator (or its absence) that cannot serve ``config`` with ``model``."""
     if config.evaluator_weight > 0 and evaluator is None:
         raise ValueError("evaluator guidance (evaluator_weight > 0) needs an evaluator")
     if config.reseed.needs_evaluator and evaluator is None:

@@ -16,6 +16,7 @@ AUC of its grasps against their failing perturbations.
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import asdict
@@ -26,6 +27,7 @@ import torch
 from torch.nn.functional import binary_cross_entropy_with_logits as bce
 from torch.nn.functional import logsigmoid
 
+from cgdf import kin
 from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, load_evaluator, save_evaluator
 from cgdf.evaluator.network import success_log_prob
 from cgdf.grasp import random_rotations
@@ -33,6 +35,7 @@ from cgdf.model.checkpoint import model_hash
 from cgdf.objects.surface import sample_surface
 from cgdf.outputs import write_json
 from cgdf.progress import ProgressBar
+from cgdf.train.adversarial import climb, exact_labels
 from cgdf.train.evaluator_config import EvaluatorTrainConfig
 from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels, region_flags
 
@@ -82,7 +85,21 @@ def _object_batch(objects: list[ObjectLabels], config: EvaluatorTrainConfig,
         pair_labels.append(o.pair_closed[p])
     as_t = lambda xs: torch.as_tensor(np.stack(xs), dtype=torch.float32)  # noqa: E731
     regions = torch.as_tensor(np.stack(flags)) if region_bit else None
-    return as_t(clouds), as_t(poses), as_t(labels), as_t(pair_labels), regions
+    return as_t(clouds), as_t(poses), as_t(labels), as_t(pair_labels), regions, turn
+
+
+def _with_adversarial(evaluator: GraspEvaluator, batch: tuple, meshes: list[kin.Mesh],
+                      config: EvaluatorTrainConfig) -> tuple:
+    """The batch with ``config.adversarial_grasps`` of each object's drawn grasps climbed on its
+    cloud and labelled where they end, added after the drawn grasps."""
+    clouds, poses, labels, pair_labels, regions, turns = batch
+    a, g = config.adversarial_grasps, labels.shape[1]
+    evaluator.eval()
+    climbed = climb(evaluator, clouds, poses[:, :a], config.adversarial_steps,
+                    config.adversarial_step)
+    found = exact_labels(meshes, turns, climbed, evaluator.config.gripper)
+    poses = torch.cat([poses[:, :g], climbed, poses[:, g:]], dim=1)
+    return clouds, poses, torch.cat([labels, found], dim=1), pair_labels, regions, turns
 
 
 def loss_of(evaluator: GraspEvaluator, clouds, poses, labels, pair_labels, regions,
@@ -130,6 +147,7 @@ def label_scores(evaluator: GraspEvaluator, o: ObjectLabels, cloud: np.ndarray, 
     flags = region_flags(o, cloud) if evaluator.config.region_bit else None
     emb = []
     with torch.no_grad():
+        normals = evaluator.normals_of(c)
         for start in range(0, len(poses), batch):
             ids = np.arange(start, min(start + batch, len(poses)))
             f = None
@@ -137,7 +155,7 @@ def label_scores(evaluator: GraspEvaluator, o: ObjectLabels, cloud: np.ndarray, 
                 region = o.region[ids]
                 f = torch.as_tensor(np.where(region[:, None] >= 0, flags[region.clip(0)],
                                              False))[None]
-            emb.append(evaluator.embed(c, poses[None, ids], f)[0])
+            emb.append(evaluator.embed(c, poses[None, ids], f, normals)[0])
         emb = torch.cat(emb) if emb else torch.zeros(0, evaluator.embed_dim)
         grasp = success_log_prob(evaluator.grasp_logits(emb))
         pairs = torch.as_tensor(o.pairs)
@@ -196,7 +214,7 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
     """Trains an evaluator on the labels under ``labels`` (one directory or several) and writes
     ``out/evaluator.pt`` (at every validation and at the end) and ``out/history.json``; returns
     the checkpoint's path. ``init`` is an evaluator checkpoint to start from; its sizes replace
-    ``evaluator_config``'s, whose ``region_bit`` it must share."""
+    ``evaluator_config``'s, whose inputs (``region_bit``, ``surface_normals``) it must share."""
     roots = [labels] if isinstance(labels, (str, Path)) else list(labels)
     if not roots:
         raise ValueError("train_evaluator: no label directories")
@@ -205,11 +223,13 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
     start, start_meta = None, {}
     if init is not None:
         start, start_meta = load_evaluator(init)
-        if start.config.region_bit != evaluator_config.region_bit:
-            has = "with" if start.config.region_bit else "without"
-            wants = "with" if evaluator_config.region_bit else "without"
-            raise ValueError(f"{init}: an evaluator {has} the region bit cannot start one "
-                             f"{wants} it")
+        for field, what in (("region_bit", "the region bit"),
+                            ("surface_normals", "surface normals")):
+            if getattr(start.config, field) != getattr(evaluator_config, field):
+                has = "with" if getattr(start.config, field) else "without"
+                wants = "with" if getattr(evaluator_config, field) else "without"
+                raise ValueError(f"{init}: an evaluator {has} {what} cannot start one "
+                                 f"{wants} {what}")
         evaluator_config = start.config
     if evaluator_config.region_bit:
         for root, group in ((", ".join(map(str, roots)), objects), (val, val_objects)):
@@ -218,6 +238,10 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
                 raise ValueError(f"{root}: {len(without)} objects' labels hold no regions (e.g. "
                                  f"{without[0]}); an evaluator with the region bit trains on "
                                  "`cgdf evaluator label --source dataset` labels")
+    if config.adversarial_grasps and evaluator_config.region_bit:
+        raise ValueError("adversarial grasps climb an evaluator the way guidance does; one with "
+                         "the region bit does not guide")
+    meshes = functools.cache(lambda i: kin.Mesh(objects[i].vertices, objects[i].faces))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
@@ -225,8 +249,10 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
     evaluator = start if start is not None else GraspEvaluator(evaluator_config)
     optimiser = torch.optim.AdamW(evaluator.parameters(), lr=config.lr,
                                   weight_decay=config.weight_decay)
+    # A warm-up of exactly one step (20 steps at 5 %) is an empty phase torch divides by.
+    warm_up = 0.05 if config.steps != 20 else 0.1
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=config.steps,
-                                                   pct_start=0.05)
+                                                   pct_start=warm_up)
     ways = sorted({o.attrs.get("source", "generator") for o in objects})
     lineage = {"labels": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
                "val": None if val is None else str(val),
@@ -244,8 +270,13 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
                                 replace=False)
             batch = _object_batch([objects[i] for i in chosen], config, rng,
                                   evaluator_config.region_bit)
+            if config.adversarial_grasps:
+                batch = _with_adversarial(evaluator, batch, [meshes(i) for i in chosen], config)
             evaluator.train()
-            loss, parts = loss_of(evaluator, *batch, config.set_weight)
+            loss, parts = loss_of(evaluator, *batch[:5], config.set_weight)
+            if config.adversarial_grasps:  # how often climbing the evaluator still succeeds
+                found = batch[2][:, -config.adversarial_grasps:]
+                parts["climbed_success"] = float(((1 - found[..., 0]) * found[..., 2]).mean())
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

@@ -119,6 +119,13 @@ class EvaluatorTrainConfig:
     """Each step's clouds have between ``cloud_points / cloud_spread`` and ``cloud_points ·
     cloud_spread`` points (log-uniform), so the scores hold for sparser and denser clouds than
     the sampler's."""
+    adversarial_grasps: int = 0
+    """Per object and step, drawn grasps that first climb the evaluator on the step's cloud
+    and join the batch with the exact checks' labels of where they end
+    (:mod:`cgdf.train.adversarial`); 0: none."""
+    adversarial_steps: int = 5
+    adversarial_step: tuple[float, float] = (0.004, 0.04)
+    """Each climbing step's move of the grasp center (m) and turn about it (rad)."""
     eval_every: int = 250
     max_minutes: float = 0.0
     """Stop (with a checkpoint) after this wall time; 0: no limit."""
@@ -133,5 +140,15 @@ class EvaluatorTrainConfig:
         if not (math.isfinite(self.cloud_spread) and self.cloud_spread >= 1):
             raise ValueError(f"evaluator training: cloud_spread must be >= 1, got "
                              f"{self.cloud_spread}")
+        if not 0 <= self.adversarial_grasps <= self.grasps_per_object \
+                or self.adversarial_steps < 1:
+            raise ValueError(f"evaluator training: adversarial_grasps must lie in [0, "
+                             f"grasps_per_object = {self.grasps_per_object}] and "
+                             f"adversarial_steps be >= 1, got {self.adversarial_grasps} and "
+                             f"{self.adversarial_steps}")
+        if len(self.adversarial_step) != 2 or not all(
+                math.isfinite(x) and x > 0 for x in self.adversarial_step):
+            raise ValueError(f"evaluator training: adversarial_step is (metres, radians) > 0, "
+                             f"got {self.adversarial_step}")
         if self.pairs_per_object < 0 or not math.isfinite(self.lr) or self.lr <= 0:
             raise ValueError("evaluator training: pairs_per_object must be >= 0 and lr > 0")

@@ -10,11 +10,12 @@ import torch
 from cgdf import kin
 from cgdf.evaluator import (EvaluatorConfig, GraspEvaluator, grasp_log_success, load_evaluator,
                             save_evaluator, set_log_success)
+from cgdf.evaluator.network import cloud_normals
 from cgdf.grasp import check_grasps
 from cgdf.model.checkpoint import CheckpointError
 from cgdf.objects.surface import sample_surface
 from cgdf.train.evaluator import auc
-from tests.evaluator.conftest import slab_grasps
+from tests.evaluator.conftest import SLAB, slab_grasps
 
 
 def test_after_a_short_fit_good_grasps_outscore_colliding_slipping_and_floating_ones(
@@ -97,3 +98,88 @@ def test_checkpoints_read_back_and_bad_ones_are_refused(tmp_path, slab_evaluator
         EvaluatorConfig(local_points=0)
     with pytest.raises(ValueError, match="unknown gripper"):
         EvaluatorConfig(gripper="claw")
+
+
+def test_cloud_normals_are_the_faces_normals_of_a_box(slab):
+    cloud, face = sample_surface(np.asarray(slab.vertices), np.asarray(slab.faces), 1000,
+                                 np.random.default_rng(0))
+    normals = cloud_normals(torch.as_tensor(cloud, dtype=torch.float32)[None])[0].numpy()
+    assert normals.shape == (1000, 3) and np.allclose(np.linalg.norm(normals, axis=1), 1, atol=1e-5)
+    agree = np.abs((normals * slab.face_normals[face]).sum(axis=1))
+    big = np.abs(cloud[:, 2]) > SLAB[2] / 2 - 1e-6  # the two large faces, away from an edge
+    inner = big & (np.abs(cloud[:, :2]) < np.array(SLAB[:2]) / 2 - 0.03).all(axis=1)
+    assert inner.sum() > 300 and np.median(agree[inner]) > 0.99
+
+
+def test_a_normals_evaluator_reads_lines_not_signs_and_stays_differentiable(slab):
+    evaluator = GraspEvaluator(EvaluatorConfig(surface_normals=True))
+    assert GraspEvaluator().normals_of(torch.zeros(1, 5, 3)) is None
+    cloud, _ = sample_surface(np.asarray(slab.vertices), np.asarray(slab.faces), 500,
+                              np.random.default_rng(1))
+    c = torch.as_tensor(cloud, dtype=torch.float32)[None]
+    poses = torch.as_tensor(slab_grasps(np.random.default_rng(2), 8), dtype=torch.float32)[None]
+    normals = evaluator.normals_of(c)
+    features = evaluator.local_features(c, poses, normals=normals)
+    assert features.shape == (1, 8, 48, 8)
+    offset, n = features[..., :3], features[..., 4:7]
+    assert torch.all((offset * n).sum(dim=-1) <= 1e-6)  # each normal faces the grasp center
+    flipped = evaluator.embed(c, poses, normals=-normals)
+    assert torch.allclose(evaluator.embed(c, poses, normals=normals), flipped, atol=1e-6)
+    assert torch.allclose(evaluator.embed(c, poses), flipped, atol=1e-6)  # computed if not given
+    assert not torch.allclose(evaluator.embed(c, poses, normals=torch.roll(normals, 1, 1)),
+                              flipped)
+    poses.requires_grad_(True)
+    logits = evaluator.grasp_logits(evaluator.embed(c, poses, normals=normals))
+    (grad,) = torch.autograd.grad(logits.sum(), poses)
+    assert torch.isfinite(grad).all() and grad[..., :3, :3].abs().sum() > 0
+    with pytest.raises(ValueError, match="normals: expected the cloud's shape"):
+        evaluator.embed(c, poses, normals=normals[:, :10])
+    with pytest.raises(ValueError, match="normal_neighbours must be >= 3"):
+        EvaluatorConfig(normal_neighbours=2)
+    assert EvaluatorConfig.from_dict({"gripper": "da2", "local_points": 48}).surface_normals \
+        is False  # checkpoints written before the field read as before
+
+
+def test_climbing_raises_the_evaluators_score_and_exact_labels_undo_the_batch_turn(
+        slab, slab_evaluator):
+    from cgdf.grasp import random_rotations
+    from cgdf.train.adversarial import climb, exact_labels
+
+    evaluator, _ = load_evaluator(slab_evaluator)
+    rng = np.random.default_rng(5)
+    poses = slab_grasps(rng, 64)
+    cloud, _ = sample_surface(np.asarray(slab.vertices), np.asarray(slab.faces), 600, rng)
+    turn = random_rotations(1, rng)[0]
+    lift = np.eye(4)
+    lift[:3, :3] = turn
+    c = torch.as_tensor(cloud @ turn.T, dtype=torch.float32)[None]
+    start = torch.as_tensor(lift @ poses, dtype=torch.float32)[None]
+    climbed = climb(evaluator, c, start, 5, (0.004, 0.04))
+    before = grasp_log_success(evaluator, c[0].numpy(), start[0].numpy())
+    after = grasp_log_success(evaluator, c[0].numpy(), climbed[0].numpy())
+    assert np.mean(after) > np.mean(before) + 0.1 and np.mean(after > before) > 0.7
+    rot = climbed[0, :, :3, :3].double()
+    assert torch.allclose(rot @ rot.transpose(1, 2), torch.eye(3, dtype=rot.dtype), atol=1e-5)
+    center = evaluator.grasp_center.double()
+    moved = (rot @ center + climbed[0, :, :3, 3] - (start[0, :, :3, :3] @ evaluator.grasp_center
+                                                    + start[0, :, :3, 3])).norm(dim=-1)
+    assert float(moved.max()) <= 5 * 0.004 + 1e-5  # five steps of at most 4 mm each
+    mesh = kin.Mesh.from_trimesh(slab)
+    labels = exact_labels([mesh], turn[None], climbed, "da2")[0].numpy()
+    check = check_grasps(mesh, np.linalg.inv(lift) @ climbed[0].double().numpy())
+    assert labels.shape == (64, 3)
+    assert np.array_equal(labels.astype(bool), np.stack([check.collision, check.contacts,
+                                                         check.antipodal], axis=1))
+    assert not np.array_equal(labels.astype(bool)[:, 0], check_grasps(
+        mesh, climbed[0].double().numpy()).collision)  # the turn matters
+
+
+def test_twenty_steps_train(slab_labels, tmp_path):
+    """At 20 steps the 5 % warm-up is one step, a phase of length zero to the scheduler."""
+    from cgdf.train.evaluator import train_evaluator
+    from cgdf.train.evaluator_config import EvaluatorTrainConfig
+
+    config = EvaluatorTrainConfig(steps=20, batch_objects=1, grasps_per_object=8,
+                                  pairs_per_object=2, eval_every=20)
+    path = train_evaluator(slab_labels / "train", tmp_path, config=config, progress=False)
+    assert [h["step"] for h in load_evaluator(path)[1]["history"]] == [20]

@@ -115,6 +115,17 @@ def test_rank_evaluator_and_guidance_through_the_command_line(fitted_chair, slab
     assert main(common[:-1] + [str(tmp_path / "none.pt"), "--overwrite", "--rank",
                                "evaluator"]) == 2
     assert "no such checkpoint" in capsys.readouterr().err
+    from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, save_evaluator
+
+    vcgs_judge = save_evaluator(tmp_path / "bit.pt",
+                                GraspEvaluator(EvaluatorConfig(region_bit=True, local_points=8)))
+    fresh = tmp_path / "refused.mcap"
+    refused = common[:-1] + [str(vcgs_judge), "--evaluator-guidance", "1"]
+    refused[refused.index("--out") + 1] = str(fresh)
+    assert main(refused) == 2
+    assert "re-seeding take one that judges grasps from the cloud alone" in \
+        capsys.readouterr().err
+    assert not list(tmp_path.glob("refused*"))  # refused before the log opened
 
 
 def test_reseeding_by_the_evaluator_raises_its_success_and_is_logged(fitted_chair,
@@ -149,7 +160,8 @@ def test_reseeding_by_the_evaluator_raises_its_success_and_is_logged(fitted_chai
     assert run_settings(log.metadata)["reseed"] == "1,3 keep 0.25 by evaluator"
     for flags, message in ((["--reseed", "1,x"], "--reseed takes comma-separated step numbers"),
                            (["--reseed", "5"], "steps must lie before the schedule's last (5)"),
-                           (["--reseed", "1", "--reseed-keep", "0"], "keeps a share in (0, 1]")):
+                           (["--reseed", "1", "--reseed-keep", "0"], "keeps a share in (0, 1]"),
+                           (["--reseed-by", "energy"], "shape the re-seeding of --reseed STEPS")):
         assert main(common + ["--overwrite"] + flags) == 2
         assert message in capsys.readouterr().err
 
@@ -180,10 +192,15 @@ def test_label_then_train_commands_resume_and_record_their_lineage(fitted_chair,
     run = tmp_path / "run"
     train = ["evaluator", "train", "--labels", str(labels), "--val", str(labels), "--out",
              str(run), "--steps", "4", "--eval-every", "2", "--batch-objects", "2",
+             "--surface-normals", "--adversarial-grasps", "2", "--local-points", "16",
              "--no-progress"]
     assert main(train) == 0
     capsys.readouterr()
     evaluator, meta = load_evaluator(run / "evaluator.pt")
+    assert evaluator.config.surface_normals and evaluator.config.local_points == 16
+    assert meta["command"].endswith("--local-points 16 --surface-normals")
+    assert meta["train_config"]["adversarial_grasps"] == 2
+    assert 0 <= meta["history"][-1]["climbed_success"] <= 1
     assert [h["step"] for h in meta["history"]] == [2, 4]
     assert "success_auc" in meta["history"][-1]
     assert meta["command"].startswith(f"cgdf evaluator train --labels {labels} --out {run}")
@@ -195,6 +212,10 @@ def test_label_then_train_commands_resume_and_record_their_lineage(fitted_chair,
     assert main(["evaluator", "train", "--labels", str(tmp_path), "--out", str(tmp_path / "x"),
                  "--no-progress"]) == 2
     assert "no label files" in capsys.readouterr().err
+    too_many = train[:-1] + ["--grasps-per-object", "4", "--adversarial-grasps", "5",
+                             "--overwrite", "--no-progress"]
+    assert main(too_many) == 2
+    assert "adversarial_grasps must lie in [0, grasps_per_object = 4]" in capsys.readouterr().err
 
 
 def test_guided_labels_then_a_fine_tune_on_two_label_directories(fitted_chair, tiny_data,
@@ -245,7 +266,15 @@ def test_guided_labels_then_a_fine_tune_on_two_label_directories(fitted_chair, t
     assert f"--labels {plain} {guided} " in meta["command"]
     assert main(train[:-3] + ["--out", str(tmp_path / "bit"), "--region-bit", "--init",
                               str(slab_evaluator), "--no-progress"]) == 2
-    assert "without the region bit cannot start one with it" in capsys.readouterr().err
+    assert "without the region bit cannot start one with the region bit" in \
+        capsys.readouterr().err
+    assert main(train[:-3] + ["--out", str(tmp_path / "normals"), "--surface-normals", "--init",
+                              str(slab_evaluator), "--no-progress"]) == 2
+    assert "without surface normals cannot start one with surface normals" in \
+        capsys.readouterr().err
+    assert main(train[:-1] + ["--local-points", "16", "--out", str(tmp_path / "sizes"),
+                              "--no-progress"]) == 2
+    assert "--local-points: a fine-tune keeps the sizes of its --init" in capsys.readouterr().err
 
 
 def test_the_eval_tables_pipeline_rows(fitted_chair, slab_evaluator, chair_only, tmp_path):

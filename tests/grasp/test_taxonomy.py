@@ -9,6 +9,7 @@ import trimesh
 
 from cgdf import kin
 from cgdf.grasp import place_centers
+from cgdf.grasp.centers import grasp_centers
 from cgdf.grasp.taxonomy import CLASSES, classify, trajectory_taxonomy
 
 BAR = kin.Mesh.from_trimesh(trimesh.creation.box(extents=(0.5, 0.04, 0.03)))
@@ -59,3 +60,14 @@ def test_the_onset_is_where_the_final_class_stays_to_the_end():
     assert t.onset.tolist() == [3, 2, 5]
     assert t.shares()["fine"] == pytest.approx(2 / 3) and t.shares()["slipping"] == 0.0
     assert t.median_onset()["fine"] == 2.5 and t.median_onset()["floating"] is None
+
+
+def test_a_thick_part_between_the_jaws_is_not_floating():
+    block = kin.Mesh.from_trimesh(trimesh.creation.box(extents=(0.5, 0.07, 0.06)))
+    pose = _pose([0, 1, 0], [0, 0, -1], [0, 0, 0])  # across its 7 cm, the center 3 cm deep
+    top = np.array([[0.0, 0.0, 0.03], [0.02, 0.0, 0.03]])
+    _, distance, _ = block.closest_point(grasp_centers(pose[None], "da2"))
+    assert distance[0] == pytest.approx(0.03)
+    assert CLASSES[int(classify(block, pose, top))] == "fine"
+    lifted = _pose([0, 1, 0], [0, 0, -1], [0, 0, 0.06])  # the same 3 cm, but above the top
+    assert CLASSES[int(classify(block, lifted, top))] == "floating"
