@@ -32,7 +32,8 @@ def serving(run, tmp_path, stop=signal.SIGTERM, extra=()):
     env = {**os.environ, "TMPDIR": str(tmp_path)}
     proc = subprocess.Popen([sys.executable, "-m", "explorer.cli", str(run), "--serve",
                              "--web-port", str(web), "--grpc-port", str(grpc), *extra],
-                            stdout=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)  # its own group, to reap if it hangs
     try:
         match = None
         while match is None:  # the address is printed only once the viewer answers
@@ -42,8 +43,14 @@ def serving(run, tmp_path, stop=signal.SIGTERM, extra=()):
         yield match.group(1), web, grpc
     finally:
         proc.send_signal(stop)
-        code = proc.wait(timeout=20)
-        proc.stdout.close()
+        try:
+            code = proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:  # fail, but leave no explorer or viewer running
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            raise
+        finally:
+            proc.stdout.close()
     assert code == 0
 
 
