@@ -15,10 +15,12 @@ import numpy as np
 import torch
 
 from cgdf import kin
-from cgdf.diffusion.lie import hat, so3_exp
+from cgdf.diffusion.lie import so3_exp
+from cgdf.diffusion.score import tangent_gradient
 from cgdf.evaluator import GraspEvaluator
 from cgdf.evaluator.network import success_log_prob
 from cgdf.grasp import check_grasps
+from cgdf.model import center_rotation_to_pose, pose_to_center_rotation
 
 
 def climb(evaluator: GraspEvaluator, clouds: torch.Tensor, poses: torch.Tensor, steps: int,
@@ -27,27 +29,22 @@ def climb(evaluator: GraspEvaluator, clouds: torch.Tensor, poses: torch.Tensor, 
     normalised ascent steps of the evaluator's log P(success): ``step[0]`` m for the grasp
     center, ``step[1]`` rad for a turn about it (the moves of the sampler's fit steps)."""
     center_offset = evaluator.grasp_center
-    rot = poses[..., :3, :3].detach()
-    center = (rot @ center_offset + poses[..., :3, 3]).detach()
+    center, rot = (x.detach() for x in pose_to_center_rotation(poses, center_offset))
     normals = evaluator.normals_of(clouds)
+
+    def log_success(c: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        pose = center_rotation_to_pose(c, r, center_offset)
+        return success_log_prob(evaluator.grasp_logits(
+            evaluator.embed(clouds, pose, normals=normals)))
+
     for _ in range(steps):
-        v = torch.zeros(*center.shape[:-1], 6, dtype=center.dtype, requires_grad=True)
-        r = (torch.eye(3, dtype=rot.dtype) + hat(v[..., 3:])) @ rot
-        pose = _pose(center + v[..., :3], r, center_offset)
-        logits = evaluator.grasp_logits(evaluator.embed(clouds, pose, normals=normals))
-        (grad,) = torch.autograd.grad(success_log_prob(logits).sum(), v)
+        _, grad = tangent_gradient(log_success, center, rot, 1.0)
         with torch.no_grad():
             move, turn = grad[..., :3], grad[..., 3:]
             center = center + step[0] * move / move.norm(dim=-1, keepdim=True).clamp_min(1e-12)
             turn = step[1] * turn / turn.norm(dim=-1, keepdim=True).clamp_min(1e-12)
             rot = so3_exp(turn) @ rot
-    return _pose(center, rot, center_offset).detach()
-
-
-def _pose(center: torch.Tensor, rot: torch.Tensor, center_offset: torch.Tensor) -> torch.Tensor:
-    top = torch.cat([rot, (center - rot @ center_offset).unsqueeze(-1)], dim=-1)
-    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=top.dtype).expand(*top.shape[:-2], 1, 4)
-    return torch.cat([top, bottom], dim=-2)
+    return center_rotation_to_pose(center, rot, center_offset).detach()
 
 
 def exact_labels(meshes: list[kin.Mesh], turns: np.ndarray, poses: torch.Tensor,
