@@ -196,6 +196,8 @@ def main() -> None:
     parser.add_argument("--n-grasps", type=int, default=300, help="grasps in all (two regions)")
     parser.add_argument("--repeats", type=int, default=3, help="interleaved runs per variant")
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
+    parser.add_argument("--student", metavar="CKPT",
+                        help="also time a student of --model (`cgdf distill`) beside it")
     parser.add_argument("--vcgs", default=str(VCGS_MODEL), help="VCGS checkpoint")
     parser.add_argument("--vcgs-evaluator", default=str(VCGS_EVALUATOR),
                         help="the evaluator that keeps VCGS's draws")
@@ -237,8 +239,14 @@ def main() -> None:
         evaluator, _ = load_evaluator(args.evaluator)
         p = args.precision
         # Interleaved repeats, medians: single runs on this machine vary by up to 20 %.
+        student = load_model(args.student)[0] if args.student else None
         res = interleaved({
             "bare": lambda: timed(model, inp, regions, per_region, None, precision=p),
+            **({"student logged": lambda: timed(student, inp, regions, per_region, log,
+                                                precision=p),
+                "student judged": lambda: timed(student, inp, regions, per_region, log,
+                                                evaluator, args.evaluator_guidance,
+                                                precision=p)} if student else {}),
             "logged": lambda: timed(model, inp, regions, per_region, log, precision=p),
             "judged": lambda: timed(model, inp, regions, per_region, log, evaluator,
                                     args.evaluator_guidance, precision=p),
@@ -260,6 +268,12 @@ def main() -> None:
         print(f"  with the log, autograd's gradient (the reference) {auto:6.2f} / "
               f"{auto_cpu:6.2f} s   autograd / by hand: {auto / logged:.2f}x wall, "
               f"{auto_cpu / logged_cpu:.2f}x CPU")
+        if student is not None:
+            (s_log, s_log_cpu, _), (s_j, s_j_cpu, _) = res["student logged"], res["student judged"]
+            print(f"  the student ({Path(args.student).name}, {student.config.n_points} query "
+                  f"points against {model.config.n_points}): logged {s_log:6.2f} / "
+                  f"{s_log_cpu:6.2f} s ({logged / s_log:.2f}x faster), with the evaluator "
+                  f"{s_j:6.2f} / {s_j_cpu:6.2f} s ({judged / s_j:.2f}x)   goal 15 s")
         if args.compare_precision:
             res = interleaved({q: (lambda q=q: timed(model, inp, regions, per_region, log,
                                                      precision=q))

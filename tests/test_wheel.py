@@ -27,7 +27,8 @@ def test_an_installed_wheel_finds_its_model_and_samples(tmp_path):
     (wheel,) = (tmp_path / "dist").glob("cgdf-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     shipped = {f"cgdf/checkpoints/{name}.pt" for name in (
-        "cgdf_small", "se3diff_small", "evaluator_small", "vcgs_small", "vcgs_evaluator_small")}
+        "cgdf_small", "cgdf_small_fast", "se3diff_small", "evaluator_small", "vcgs_small",
+        "vcgs_evaluator_small")}
     assert shipped | {"cgdf/py.typed", "explorer/cli.py"} <= names
     assert any(n.startswith("cgdf/_kin") and n.endswith(".so") for n in names)
     # A fresh environment that borrows only the dependencies (torch, numpy, ...) of this one:

@@ -1,7 +1,8 @@
 """Sampler settings side by side on the validation objects: part-guided sampling with the
-shipped model under each named setting (any :class:`~cgdf.sampling.sampler.SamplerConfig`
-fields, ``reseed`` as a dict; ``evaluator``, a checkpoint path, replaces ``--evaluator`` for
-that setting's guidance, re-seeding and ranking), and per object TG, the failure taxonomy's
+shipped model (or ``--model``) under each named setting (any
+:class:`~cgdf.sampling.sampler.SamplerConfig` fields, ``reseed`` and ``schedule`` as dicts;
+``evaluator``, a checkpoint path, replaces ``--evaluator`` for that setting's guidance,
+re-seeding and ranking), and per object TG, the failure taxonomy's
 class shares, the sampled pairs' friction-cone FC, the share of distinct grasp centers (rounded
 to 1 cm) and the FC of the top 10 arm sets by each ranking (the eval table's pipeline rows).
 Every setting sees the same clouds and regions. Run by hand:
@@ -24,6 +25,7 @@ import numpy as np
 from cgdf.checkpoints import DEFAULT_EVALUATOR, DEFAULT_MODEL
 from cgdf.data.grasp_file import read_grasp_file
 from cgdf.data.make import split_names
+from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.eval.table import TableConfig, pipeline_metrics
 from cgdf.evaluator import load_evaluator
 from cgdf.grasp import arm_set_force_closure, target_grasps
@@ -45,6 +47,8 @@ def one_run(model, evaluator, delta: float, path, setting: dict, seed: int, n: i
     fields.pop("evaluator", None)
     if "reseed" in fields:
         fields["reseed"] = Reseeding(**fields["reseed"])
+    if "schedule" in fields:
+        fields["schedule"] = LangevinSchedule(**fields["schedule"])
     start = time.perf_counter()
     r = sample(model, cloud, regions, SamplerConfig(n_grasps=n, seed=seed, **fields),
                threshold=delta, evaluator=evaluator)
@@ -69,9 +73,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="object i uses seed + i")
     parser.add_argument("--n-grasps", type=int, default=300, help="grasps per region")
     parser.add_argument("--evaluator", default=str(DEFAULT_EVALUATOR))
+    parser.add_argument("--model", default=str(DEFAULT_MODEL), help="energy model checkpoint")
     args = parser.parse_args()
     settings = json.loads(args.settings)
-    model, meta = load_model(DEFAULT_MODEL)
+    model, meta = load_model(args.model)
     evaluators = {path: load_evaluator(path)[0] for path in
                   {s.get("evaluator", args.evaluator) for s in settings.values()}}
     rows: dict[str, list[dict]] = {}

@@ -22,6 +22,9 @@ def shipped(name: str) -> Path:
 
 DEFAULT_MODEL = shipped("cgdf_small.pt")
 """The small CGDF model: the default of ``cgdf sample`` and ``cgdf demo``."""
+FAST_MODEL = shipped("cgdf_small_fast.pt")
+"""The small CGDF model distilled to 13 query points per grasp (``cgdf distill``): about 1.4×
+faster sampling for a few points of force closure."""
 BASELINE_MODEL = shipped("se3diff_small.pt")
 """The small SE3Diff baseline (one global shape latent)."""
 DEFAULT_EVALUATOR = shipped("evaluator_small.pt")

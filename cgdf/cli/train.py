@@ -1,4 +1,4 @@
-"""``cgdf train`` and ``cgdf model-quality``."""
+"""``cgdf train``, ``cgdf distill`` and ``cgdf model-quality``."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from cgdf.cli.options import (add_command, defaults, progress_argument, schedule
                               schedule_from, seed_argument)
 from cgdf.cli.train_vcgs import refuse_vcgs_options, run_arch, train_vcgs, vcgs_arguments
 from cgdf.train.config import MiningConfig, TrainConfig
+from cgdf.train.distill_config import DistillConfig
 
 # (flag, config field: ``name`` of TrainConfig or ``mining.name`` of MiningConfig, help). Each
 # flag's default is the field's.
@@ -37,6 +38,21 @@ _TRAIN_OPTIONS = (
      "constant noise of the mining sampler's annealed steps (sampling ramps from 0.5 to 0.2)"),
     ("--noise-draw", "noise_draw", "diffusion times: k uniform (SE3DiF) or log σ uniform"),
     ("--score-weighting", "score_weighting", "score loss |∇E − z/σ| (SE3DiF) or |σ∇E − z|"),
+    ("--seed", "seed", "random seed"),
+)
+# (flag, DistillConfig field, help); each default is the field's.
+_DISTILL_OPTIONS = (
+    ("--query-points", "query_points", "the student's points on the gripper"),
+    ("--closing-points", "closing_points", "the student's points between the jaws (0 to 6)"),
+    ("--steps", "steps", "optimiser steps of the head"),
+    ("--lr", "lr", "peak learning rate (cosine decay)"),
+    ("--batch", "batch", "poses per step"),
+    ("--poses-per-object", "poses_per_object",
+     "recorded poses per training object to fit at (each read in two contexts)"),
+    ("--gradient-weight", "gradient_weight", "weight of the gradient match"),
+    ("--trajectory-grasps", "trajectory_grasps",
+     "grasps per region of each object's recorded teacher run"),
+    ("--record-every", "record_every", "sampler steps between recorded ones"),
     ("--seed", "seed", "random seed"),
 )
 _CHOICES = {"noise_draw": ("uniform_k", "log_sigma"), "score_weighting": ("none", "sigma")}
@@ -81,6 +97,18 @@ def register(sub) -> None:
     vcgs_arguments(train)
     progress_argument(train)
     train.set_defaults(func=_train)
+    distill = add_command(sub, "distill", "distil an energy model into a student that reads the "
+                                          "shape at fewer query points (faster sampling)")
+    distill.add_argument("teacher", help="checkpoint to distil (a cgdf model.pt)")
+    distill.add_argument("--data", required=True,
+                         help="dataset directory: the teacher samples on its training objects")
+    distill.add_argument("--out", required=True, help="run directory for model.pt")
+    distill.add_argument("--overwrite", action="store_true", help="replace OUT/model.pt")
+    d = distill.add_argument_group("distillation (defaults of cgdf.train.distill.DistillConfig)")
+    for flag, field, text in _DISTILL_OPTIONS:
+        default = defaults(DistillConfig)[field]
+        d.add_argument(flag, dest=field, type=type(default), default=default, help=text)
+    distill.set_defaults(func=_distill)
     quality = add_command(sub, "model-quality", "sample grasps on a dataset split and check "
                                                 "them on the meshes")
     quality.add_argument("model", help="checkpoint (model.pt)")
@@ -128,6 +156,16 @@ def _train(args: argparse.Namespace) -> int:
     print(json.dumps(result))
     print(f"{args.out}/model.pt: step {result['step']}; next: "
           f"cgdf model-quality {args.out}/model.pt --data {args.data}")
+    return 0
+
+
+def _distill(args: argparse.Namespace) -> int:
+    from cgdf.train.distill import run_distillation
+
+    config = DistillConfig(**{field: getattr(args, field) for _, field, _ in _DISTILL_OPTIONS})
+    result = run_distillation(args.teacher, args.data, args.out, config,
+                              overwrite=args.overwrite)
+    print(json.dumps(result))
     return 0
 
 
