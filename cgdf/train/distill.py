@@ -30,6 +30,7 @@ from cgdf.model import GraspEnergyModel
 from cgdf.model.checkpoint import data_fingerprint, load_model, save_checkpoint
 from cgdf.model.energy import ShapeLatent, pose_to_center_rotation
 from cgdf.model.first_order import energy_and_gradient
+from cgdf.model.noise import sigma
 from cgdf.objects.surface import sample_surface
 from cgdf.runlog.records import StepRecord
 from cgdf.sampling.regions import random_regions
@@ -61,7 +62,7 @@ def student_from(teacher: GraspEnergyModel, query_points: int,
     nearest = torch.cdist(teacher.query_offsets, student.query_offsets).argmin(dim=1)
     f = config.point_features
     w_t = head_t[0].weight.detach().view(-1, teacher.config.n_points, f)
-    w_s = torch.zeros(w_t.shape[0], config.n_points, f)
+    w_s = w_t.new_zeros(w_t.shape[0], config.n_points, f)
     w_s.index_add_(1, nearest, w_t)
     with torch.no_grad():
         head_s[0].weight.copy_(w_s.reshape(w_t.shape[0], -1))
@@ -137,15 +138,17 @@ class HeadTargets:
     """What fitting the head needs at ``N`` poses, for the student's ``P`` points: its inputs
     ``features (N, P, F)``, their derivatives along each point's position ``jacobian
     (N, P, F, 3)``, the points' offsets from the grasp center ``arms (N, P, 3)`` (object frame),
-    and the teacher's energy ``(N,)`` and tangent gradient ``(N, 6)``."""
+    the diffusion times ``k (N,)``, and the teacher's energy ``(N,)`` and tangent gradient
+    ``(N, 6)``."""
 
     features: torch.Tensor
     jacobian: torch.Tensor
     arms: torch.Tensor
+    k: torch.Tensor
     energy: torch.Tensor
     gradient: torch.Tensor
 
-    FIELDS = ("features", "jacobian", "arms", "energy", "gradient")
+    FIELDS = ("features", "jacobian", "arms", "k", "energy", "gradient")
 
     @staticmethod
     def cat(parts: list["HeadTargets"]) -> "HeadTargets":
@@ -169,7 +172,7 @@ def head_targets(teacher: GraspEnergyModel, student: GraspEnergyModel, latent: S
         columns = [torch.autograd.grad(features[:, j].sum(), points, retain_graph=True)[0][0]
                    for j in range(features.shape[-1])]
     jacobian = torch.stack(columns, dim=1).view(n, p, -1, 3)
-    return HeadTargets(features.detach().view(n, p, -1), jacobian, arms, e_t[0], gradient)
+    return HeadTargets(features.detach().view(n, p, -1), jacobian, arms, k, e_t[0], gradient)
 
 
 def head_energy_and_gradient(student: GraspEnergyModel, t: HeadTargets):
@@ -178,6 +181,8 @@ def head_energy_and_gradient(student: GraspEnergyModel, t: HeadTargets):
     point moving by ``unit · v_t + v_ω × arm``."""
     features = t.features.detach().requires_grad_(True)
     energy = student.head(features.flatten(1)).squeeze(-1)
+    if student.config.energy_scaling == "sigma":
+        energy = energy / sigma(t.k)
     (d_features,) = torch.autograd.grad(energy.sum(), features, create_graph=True)
     d_points = torch.einsum("npf,npfi->npi", d_features, t.jacobian)
     d_center = d_points.sum(1) * student.config.translation_unit
@@ -295,7 +300,8 @@ def run_distillation(teacher_path: str | os.PathLike, data: str | os.PathLike,
                      log=print) -> dict:
     """Distils the checkpoint ``teacher_path`` on ``data``'s training objects into
     ``out/model.pt`` (the teacher's lineage kept under ``initialised_from``, δ recalibrated on
-    the validation split); returns the student's fidelity on the validation objects."""
+    the validation split, or on the training split when there is none); returns the student's
+    fidelity on that split's objects."""
     out = Path(out)
     target = out / "model.pt"
     if target.exists() and not overwrite:
@@ -315,11 +321,14 @@ def run_distillation(teacher_path: str | os.PathLike, data: str | os.PathLike,
                "data_fingerprint": meta.get("data_fingerprint"), "distilled": True}
     if meta.get("initialised_from") is not None:
         lineage["initialised_from"] = meta["initialised_from"]
+    if target.exists() and not overwrite:  # appeared while this ran
+        raise ValueError(f"{target} appeared during the distillation: not replaced; pass "
+                         f"--overwrite or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(target, student, extra={
         "distill_config": config.to_dict(), "initialised_from": lineage,
         "data_fingerprint": data_fingerprint(data, split_names(data, "train")),
-        "step": config.steps, "val_history": history, "fidelity": {val_split: quality},
+        "step": config.steps, "fit_history": history, "fidelity": {val_split: quality},
         "energy_threshold": threshold})
     return {"model": str(target), val_split: quality, "energy_threshold": threshold}
 

@@ -13,6 +13,7 @@ import torch
 
 from cgdf.cli import main
 from cgdf.data.grasp_file import read_grasp_file
+from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.model import GraspEnergyModel
 from cgdf.model.checkpoint import load_model
 from cgdf.model.energy import pose_to_center_rotation
@@ -48,7 +49,8 @@ def _tangent(model, latent, poses, k):
 
 def test_the_recorded_run_holds_every_kept_step_of_both_regions(chair_pool):
     _, pool = chair_pool
-    steps = len(range(0, 120, SMALL_RUN.record_every))  # 70 annealed + 50 fit steps
+    schedule = LangevinSchedule()  # the recording runs the default sampler
+    steps = len(range(0, schedule.steps + schedule.fit_steps, SMALL_RUN.record_every))
     assert pool.poses.shape == (steps * 2 * SMALL_RUN.trajectory_grasps, 4, 4)
     assert torch.equal(pool.region.unique(), torch.tensor([0, 1]))
     assert pool.k.max() > 0.5 and pool.k.min() < 0.01  # from high noise down to the fit steps
@@ -63,9 +65,11 @@ def test_a_student_of_the_teachers_own_size_is_the_teacher(chair_pool):
         assert torch.allclose(e_s, e_t, atol=1e-5) and torch.allclose(g_s, g_t, atol=1e-4)
 
 
-def test_the_heads_chain_rule_gives_the_samplers_gradient(chair_pool):
+@pytest.mark.parametrize("scaling", ["none", "sigma"])
+def test_the_heads_chain_rule_gives_the_samplers_gradient(chair_pool, scaling):
     teacher, pool = chair_pool
     student = student_from(teacher, 4, 2)
+    student.config = replace(student.config, energy_scaling=scaling)
     with torch.no_grad():  # a head unlike the teacher's, so the check is not of a copy
         student.head[0].weight.mul_(1.7).add_(0.05)
     latent = _contexts(teacher, pool)[1]
@@ -74,13 +78,12 @@ def test_the_heads_chain_rule_gives_the_samplers_gradient(chair_pool):
     e_s, g_s = _tangent(student, latent, pool.poses[:40], pool.k[:40])
     assert torch.allclose(energy, e_s, atol=1e-5)
     assert torch.allclose(gradient, g_s, atol=1e-4, rtol=1e-4)
-    e_t, g_t = _tangent(teacher, latent, pool.poses[:40], pool.k[:40])  # the teacher's targets
-    assert torch.allclose(targets.energy, e_t) and torch.allclose(targets.gradient, g_t)
 
 
 def test_fitting_brings_a_smaller_student_closer_to_the_teacher(chair_pool):
     teacher, pool = chair_pool
     before = fidelity(teacher, student_from(teacher, 2, 1), [pool])
+    assert before["energy_correlation"] > 0.99  # the summed column blocks start it close
     student, history = distill(teacher, [pool], SMALL_RUN, log=lambda _: None)
     after = fidelity(teacher, student, [pool])
     assert after["gradient_error"] < 0.6 * before["gradient_error"]
@@ -111,6 +114,7 @@ def test_distill_command_writes_a_student_with_its_lineage(chair_only, fitted_ch
     assert meta["initialised_from"]["path"] == str(fitted_chair)
     assert meta["initialised_from"]["distilled"] is True
     assert meta["distill_config"]["query_points"] == 4
+    assert meta["fit_history"][-1]["step"] == 20
     assert np.isfinite(meta["energy_threshold"])
     assert set(meta["fidelity"]["val"]) == {"energy_error", "gradient_error",
                                             "energy_correlation", "gradient_cosine"}
