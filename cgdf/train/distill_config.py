@@ -40,7 +40,7 @@ class DistillConfig:
                      "cloud_points"):
             if getattr(self, name) < 1:
                 raise ValueError(f"DistillConfig.{name} must be >= 1, got {getattr(self, name)}")
-        check_numbers(self, "DistillConfig.", skip=("seed",))
+        check_numbers(self, "DistillConfig.", skip=("seed",), may_be_zero=("closing_points",))
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -127,6 +127,7 @@ def test_distill_command_writes_a_student_with_its_lineage(chair_only, fitted_ch
 def test_bad_distillations_are_refused(tmp_path, capsys):
     with pytest.raises(ValueError, match="closing_points"):
         DistillConfig(closing_points=7)
+    assert DistillConfig(closing_points=0).closing_points == 0  # the documented 0..6
     with pytest.raises(ValueError, match="steps"):
         DistillConfig(steps=0)
     with pytest.raises(ValueError, match="cgdf model"):
