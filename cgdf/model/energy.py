@@ -165,6 +165,15 @@ class GraspEnergyModel(nn.Module):
         center = frame_center(cloud) if center is None else center
         return ShapeLatent(self.encoder(self.to_net(cloud, center)), center)
 
+    def encode_with_regions(self, cloud: torch.Tensor, regions) -> tuple[ShapeLatent,
+                                                                         list[ShapeLatent]]:
+        """The whole cloud ``(1, N, 3)``'s latent and each region's (index arrays into the
+        cloud), all in the whole cloud's frame; no gradients."""
+        with torch.no_grad():
+            full = self.encode(cloud)
+            parts = [self.encode(cloud[:, torch.as_tensor(r)], full.center) for r in regions]
+        return full, parts
+
     # --- per-point features -----------------------------------------------------------
 
     def point_features(self, latent: ShapeLatent, points: torch.Tensor, k: torch.Tensor, *,

@@ -122,9 +122,7 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
                          "'part' and 'naive' need at least one region")
     check_evaluator(model, evaluator, config)
     model.eval()
-    with torch.no_grad():
-        full = model.encode(cloud_t)
-        parts = [model.encode(cloud_t[:, torch.as_tensor(r)], full.center) for r in regions or []]
+    full, parts = model.encode_with_regions(cloud_t, regions or [])
     r_count = max(1, len(parts))
     g = torch.Generator().manual_seed(config.seed)
     if constrained and config.start == "region":

@@ -127,10 +127,16 @@ def record_trajectories(teacher: GraspEnergyModel, cloud: np.ndarray, regions: l
 
 def _contexts(model: GraspEnergyModel, t: TrajectoryPoses) -> list[ShapeLatent]:
     """The whole cloud's latent, then each region's (one frame)."""
-    with torch.no_grad():
-        full = model.encode(t.cloud)
-        parts = [model.encode(t.cloud[:, torch.as_tensor(r)], full.center) for r in t.regions]
+    full, parts = model.encode_with_regions(t.cloud, t.regions)
     return [full, *parts]
+
+
+def _tangent(model: GraspEnergyModel, latent: ShapeLatent, centers: torch.Tensor,
+             rotations: torch.Tensor, k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``model``'s energy ``(G,)`` and tangent gradient ``(G, 6)`` at grasps ``(1, G)`` in the
+    one context of ``latent``, by the sampler's own path."""
+    e, _, g_c, g_w = energy_and_gradient(model, latent, centers, rotations, k, steer=0)
+    return e[0], torch.cat([model.config.translation_unit * g_c, g_w], dim=-1)[0]
 
 
 @dataclass
@@ -162,8 +168,7 @@ def head_targets(teacher: GraspEnergyModel, student: GraspEnergyModel, latent: S
                  poses: torch.Tensor, k: torch.Tensor) -> HeadTargets:
     """:class:`HeadTargets` at ``poses (N, 4, 4)``, times ``k (N,)``, in one context."""
     centers, rotations = pose_to_center_rotation(poses[None], teacher.grasp_center)
-    e_t, _, g_c, g_w = energy_and_gradient(teacher, latent, centers, rotations, k[None], steer=0)
-    gradient = torch.cat([teacher.config.translation_unit * g_c, g_w], dim=-1)[0]
+    energy, gradient = _tangent(teacher, latent, centers, rotations, k[None])
     arms = torch.einsum("nij,pj->npi", rotations[0], student.query_offsets)
     n, p = arms.shape[:2]
     points = (centers[0, :, None] + arms).reshape(1, n * p, 3).requires_grad_(True)
@@ -172,7 +177,7 @@ def head_targets(teacher: GraspEnergyModel, student: GraspEnergyModel, latent: S
         columns = [torch.autograd.grad(features[:, j].sum(), points, retain_graph=True)[0][0]
                    for j in range(features.shape[-1])]
     jacobian = torch.stack(columns, dim=1).view(n, p, -1, 3)
-    return HeadTargets(features.detach().view(n, p, -1), jacobian, arms, k, e_t[0], gradient)
+    return HeadTargets(features.detach().view(n, p, -1), jacobian, arms, k, energy, gradient)
 
 
 def head_energy_and_gradient(student: GraspEnergyModel, t: HeadTargets):
@@ -257,16 +262,13 @@ def fidelity(teacher: GraspEnergyModel, student: GraspEnergyModel,
     a fair read), both read by the sampler's own path: squared energy and gradient errors
     relative to the teacher's spread, the energies' correlation and the gradients' mean cosine."""
     rng = np.random.default_rng(seed)
-    unit = teacher.config.translation_unit
     rows = {"teacher": [], "student": []}
     for t in pools:
         pick = torch.as_tensor(rng.permutation(len(t.poses))[:max_poses])
         centers, rotations = pose_to_center_rotation(t.poses[pick][None], teacher.grasp_center)
         for z in _contexts(teacher, t):
             for name, model in (("teacher", teacher), ("student", student)):
-                e, _, g_c, g_w = energy_and_gradient(model, z, centers, rotations,
-                                                     t.k[pick][None], steer=0)
-                rows[name].append((e[0], torch.cat([unit * g_c, g_w], -1)[0]))
+                rows[name].append(_tangent(model, z, centers, rotations, t.k[pick][None]))
     e_t, g_t = (torch.cat(x) for x in zip(*rows["teacher"]))
     e_s, g_s = (torch.cat(x) for x in zip(*rows["student"]))
     return {"energy_error": ((e_s - e_t).square().mean() / e_t.var()).item(),
@@ -276,12 +278,12 @@ def fidelity(teacher: GraspEnergyModel, student: GraspEnergyModel,
             "gradient_cosine": torch.nn.functional.cosine_similarity(g_s, g_t, -1).mean().item()}
 
 
-def object_pools(teacher: GraspEnergyModel, data: str | os.PathLike, split: str,
-                 config: DistillConfig, *, seed: int, log=print) -> list[TrajectoryPoses]:
-    """Recorded teacher runs on each object of ``split``: a fresh cloud of its mesh and random
-    regions (object ``i`` seeded with ``seed + i``)."""
+def object_pools(teacher: GraspEnergyModel, data: str | os.PathLike, names: list[str],
+                 config: DistillConfig, *, seed: int, label: str = "",
+                 log=print) -> list[TrajectoryPoses]:
+    """Recorded teacher runs on each of the objects ``names`` of ``data``: a fresh cloud of its
+    mesh and random regions (object ``i`` seeded with ``seed + i``)."""
     pools, start = [], time.perf_counter()
-    names = split_names(data, split)
     for i, name in enumerate(names):
         f = read_grasp_file(Path(data) / "grasps" / f"{name}.h5")
         if f.mesh is None:
@@ -290,7 +292,7 @@ def object_pools(teacher: GraspEnergyModel, data: str | os.PathLike, split: str,
         cloud, _ = sample_surface(f.mesh.vertices, f.mesh.faces, config.cloud_points, rng)
         regions = random_regions(cloud, config.regions, config.region_points, rng)
         pools.append(record_trajectories(teacher, cloud, regions, config, seed + i))
-        log(f"{split} {i + 1}/{len(names)} {name}: {len(pools[-1].poses)} poses "
+        log(f"{label} {i + 1}/{len(names)} {name}: {len(pools[-1].poses)} poses "
             f"({time.perf_counter() - start:.0f} s)")
     return pools
 
@@ -309,12 +311,17 @@ def run_distillation(teacher_path: str | os.PathLike, data: str | os.PathLike,
                          f"--out")
     teacher, meta = load_model(teacher_path)
     check_teacher(teacher)
-    if not split_names(data, "train"):
+    train_names = split_names(data, "train")
+    if not train_names:
         raise ValueError(f"{data}: the train split has no objects to distil on")
-    train = object_pools(teacher, data, "train", config, seed=config.seed, log=log)
+    train = object_pools(teacher, data, train_names, config, seed=config.seed, label="train",
+                         log=log)
     student, history = distill(teacher, train, config, log=log)
-    val_split = "val" if _names_or_none(data, "val") else "train"
-    val = object_pools(teacher, data, val_split, config, seed=config.seed + 1_000_003, log=log)
+    val_split, val_names = "val", _names_or_none(data, "val")
+    if not val_names:
+        val_split, val_names = "train", train_names
+    val = object_pools(teacher, data, val_names, config, seed=config.seed + 1_000_003,
+                       label=val_split, log=log)
     quality = fidelity(teacher, student, val, seed=config.seed)
     threshold = calibrate_threshold(student, GraspDataset(data, val_split, augment=False))
     lineage = {"path": str(teacher_path), "step": int(meta.get("step", 0)),
@@ -327,7 +334,7 @@ def run_distillation(teacher_path: str | os.PathLike, data: str | os.PathLike,
     out.mkdir(parents=True, exist_ok=True)
     save_checkpoint(target, student, extra={
         "distill_config": config.to_dict(), "initialised_from": lineage,
-        "data_fingerprint": data_fingerprint(data, split_names(data, "train")),
+        "data_fingerprint": data_fingerprint(data, train_names),
         "step": config.steps, "fit_history": history, "fidelity": {val_split: quality},
         "energy_threshold": threshold})
     return {"model": str(target), val_split: quality, "energy_threshold": threshold}

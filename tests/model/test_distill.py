@@ -17,10 +17,10 @@ from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.model import GraspEnergyModel
 from cgdf.model.checkpoint import load_model
 from cgdf.model.energy import pose_to_center_rotation
-from cgdf.model.first_order import energy_and_gradient
 from cgdf.objects.surface import sample_surface
 from cgdf.sampling.regions import random_regions
 from cgdf.sampling.sampler import SamplerConfig, sample
+from cgdf.train.distill import _tangent as sampler_tangent
 from cgdf.train.distill import (DistillConfig, _contexts, distill, fidelity,
                                 head_energy_and_gradient, head_targets, record_trajectories,
                                 student_from)
@@ -42,9 +42,9 @@ def chair_pool(chair_only, fitted_chair):
 
 
 def _tangent(model, latent, poses, k):
+    """The sampler's energy and tangent gradient at ``poses (N, 4, 4)``."""
     centers, rotations = pose_to_center_rotation(poses[None], model.grasp_center)
-    e, _, g_c, g_w = energy_and_gradient(model, latent, centers, rotations, k[None], steer=0)
-    return e[0], torch.cat([model.config.translation_unit * g_c, g_w], -1)[0]
+    return sampler_tangent(model, latent, centers, rotations, k[None])
 
 
 def test_the_recorded_run_holds_every_kept_step_of_both_regions(chair_pool):
