@@ -6,9 +6,11 @@ own evaluator) on the same regions, and the same workload on the paper-size arch
 (random weights, our code) as the reference.
 
 ``--profile`` breaks one logged run down by stage (energy and gradient, the log, the rest) and
-the energy's arithmetic by operator class; ``--calls`` times single evaluations at a run's poses
-(autograd, by hand with several block sizes, two threads); ``--compare-precision`` times fp32
-against forced bf16 side by side; ``--precision`` sets the precision of every CGDF run.
+the energy's arithmetic by operator class; ``--evaluator-calls`` times one call of evaluator
+guidance against the reference choice of its local points; ``--calls`` times single
+evaluations at a run's poses (autograd, by hand with several block sizes, two threads);
+``--compare-precision`` times fp32 against forced bf16 side by side; ``--precision`` sets the
+precision of every CGDF run.
 
 Every variant is run interleaved with the others (``--repeats`` rounds) and reported as the
 median wall time and the median CPU time of this process: on a machine shared with other jobs
@@ -67,6 +69,66 @@ def interleaved(variants: dict, repeats: int) -> dict:
             runs[name].append(f())
     return {name: (float(np.median([w for w, _, _ in r])), float(np.median([c for _, c, _ in r])),
                    r[-1][2]) for name, r in runs.items()}
+
+
+def frame_by_frame_selection(self, cloud, rot, trans, k):
+    """The reference for the evaluator's choice of local points: every cloud point moved into
+    every gripper's frame, then its distance to the axis segment (the code before the matmul
+    form)."""
+    with torch.no_grad():
+        local = torch.einsum("bgnj,bgjl->bgnl", cloud[:, None] - trans[:, :, None], rot)
+        along = local[..., 1].clamp(float(self.axis[0]), float(self.axis[1]))
+        off_axis = local - torch.stack([torch.zeros_like(along), along, torch.zeros_like(along)],
+                                       dim=-1)
+        return off_axis.norm(dim=-1).topk(k, dim=-1, largest=False).indices
+
+
+def evaluator_calls(model, evaluator, inp, regions, n: int, rounds: int) -> None:
+    """One call of evaluator guidance (−log P(success) and its tangent gradient, as in every
+    fit update) at the last poses of a short run, the local points chosen by matmuls (today's)
+    against the frame-by-frame reference, interleaved; both pick the same points here."""
+    from cgdf.diffusion.schedule import LangevinSchedule
+    from cgdf.diffusion.score import tangent_gradient
+    from cgdf.evaluator import GraspEvaluator
+    from cgdf.model import pose_to_center_rotation
+    from cgdf.sampling import sampler
+
+    short = LangevinSchedule(steps=14, fit_steps=10)
+    result = sampler.sample(model, inp.cloud, regions, SamplerConfig(n_grasps=n, schedule=short),
+                            threshold=0.0)
+    poses = torch.as_tensor(result.object_from_grasp, dtype=torch.float32)
+    c, r = pose_to_center_rotation(poses, model.grasp_center)
+    energy = sampler._GuidedEnergy(model, *model.encode_with_regions(
+        torch.as_tensor(inp.cloud, dtype=torch.float32)[None], regions), "part")
+    energy.add_evaluator(evaluator, torch.as_tensor(inp.cloud, dtype=torch.float32)[None], 1.0)
+    today = GraspEvaluator._nearest_to_axis
+    picks = {}
+
+    def call(select):
+        def run():
+            GraspEvaluator._nearest_to_axis = select
+            t = time.perf_counter()
+            tangent_gradient(energy._evaluator_cost, c, r, model.config.translation_unit)
+            seconds = time.perf_counter() - t
+            picks[select] = select(evaluator, energy.eval_cloud, r, c - torch.einsum(
+                "bgij,j->bgi", r, evaluator.grasp_center), evaluator.config.local_points)
+            return seconds
+        return run
+
+    variants = {"matmuls (today)": call(today), "frame by frame": call(frame_by_frame_selection)}
+    times = {name: [] for name in variants}
+    try:
+        for _ in range(rounds * 10):
+            for name, f in variants.items():
+                times[name].append(f())
+    finally:
+        GraspEvaluator._nearest_to_axis = today
+    ref = float(np.median(times["frame by frame"]))
+    for name, t in times.items():
+        print(f"  {name:18s} {1e3 * float(np.median(t)):7.2f} ms per guidance call "
+              f"({ref / float(np.median(t)):.2f}x the reference)")
+    same = (picks[today].sort(-1).values == picks[frame_by_frame_selection].sort(-1).values)
+    print(f"  grasps whose local points agree: {100 * float(same.all(-1).float().mean()):.1f} %")
 
 
 def profile(model, inp, regions, n: int, log: Path, **config) -> None:
@@ -213,6 +275,9 @@ def main() -> None:
     parser.add_argument("--calls", action="store_true",
                         help="time single evaluations (autograd, by hand with several block "
                              "sizes, two threads) at a run's poses, then stop")
+    parser.add_argument("--evaluator-calls", action="store_true",
+                        help="time one call of evaluator guidance, its local points chosen by "
+                             "matmuls against the frame-by-frame reference, then stop")
     parser.add_argument("--no-paper", action="store_true",
                         help="skip the paper-size reference (about 6 minutes)")
     args, _ = parser.parse_known_args()  # tools/dev.sh bench passes one set of flags to all
@@ -229,6 +294,11 @@ def main() -> None:
         if args.calls:
             print(f"0. single evaluations, {args.n_grasps} part-guided grasps")
             per_call(model, inp, regions, per_region, args.repeats)
+            return
+        if args.evaluator_calls:
+            print(f"0. evaluator guidance, {args.n_grasps} part-guided grasps")
+            evaluator_calls(model, load_evaluator(args.evaluator)[0], inp, regions, per_region,
+                            args.repeats)
             return
         if args.profile:
             print(f"0. profile of {args.n_grasps} part-guided grasps, logged")

@@ -108,13 +108,7 @@ class GraspEvaluator(nn.Module):
             raise ValueError("this evaluator reads target regions: pass the region mask")
         rot, trans = poses[..., :3, :3], poses[..., :3, 3]
         b, g, n = poses.shape[0], poses.shape[1], cloud.shape[1]
-        k = min(self.config.local_points, n)
-        with torch.no_grad():  # which points: the nearest to the gripper's axis, palm to tips
-            local = torch.einsum("bgnj,bgjl->bgnl", cloud[:, None] - trans[:, :, None], rot)
-            along = local[..., 1].clamp(float(self.axis[0]), float(self.axis[1]))
-            off_axis = local - torch.stack([torch.zeros_like(along), along,
-                                            torch.zeros_like(along)], dim=-1)
-            nearest = off_axis.norm(dim=-1).topk(k, dim=-1, largest=False).indices
+        nearest = self._nearest_to_axis(cloud, rot, trans, min(self.config.local_points, n))
         points = torch.gather(cloud[:, None].expand(b, g, n, 3), 2,
                               nearest.unsqueeze(-1).expand(-1, -1, -1, 3))
         # In each gripper's frame: q = Rᵀ (p − t), as rows (p − t) R.
@@ -131,6 +125,24 @@ class GraspEvaluator(nn.Module):
         if self.config.surface_normals:
             feats += self._normal_features(cloud, normals, nearest, rot, offset)
         return torch.cat(feats, dim=-1)
+
+    def _nearest_to_axis(self, cloud: torch.Tensor, rot: torch.Tensor, trans: torch.Tensor,
+                         k: int) -> torch.Tensor:
+        """``(B, G, k)`` indices of the cloud points nearest each gripper's axis segment (palm
+        to tips). The squared distance to the segment is ``|p − t|² − a² + (a − clamp(a))²``
+        with ``a`` the point's height along the approach, all from matmuls of the cloud with the
+        grippers' centers and approach axes, in coordinates about the cloud's mean so the
+        expanded square keeps float32 precision."""
+        with torch.no_grad():
+            mean = cloud.mean(dim=1, keepdim=True)
+            p, t = cloud - mean, trans - mean  # (B, N, 3), (B, G, 3)
+            approach = rot[..., :, 1]  # the gripper's y axis in the object frame, (B, G, 3)
+            height = p @ approach.transpose(1, 2) - (t * approach).sum(-1).unsqueeze(1)
+            square = (p * p).sum(-1, keepdim=True) - 2 * p @ t.transpose(1, 2) \
+                + (t * t).sum(-1).unsqueeze(1)  # (B, N, G)
+            beyond = height - height.clamp(float(self.axis[0]), float(self.axis[1]))
+            off_axis = square - height * height + beyond * beyond
+            return off_axis.transpose(1, 2).topk(k, dim=-1, largest=False).indices
 
     def _normal_features(self, cloud, normals, nearest, rot, offset) -> list[torch.Tensor]:
         """Each local point's normal line in the gripper's frame, turned to face the grasp

@@ -10,6 +10,7 @@ import torch
 from cgdf import kin
 from cgdf.evaluator import (EvaluatorConfig, GraspEvaluator, grasp_log_success, load_evaluator,
                             save_evaluator, set_log_success)
+from cgdf.diffusion.lie import random_rotations
 from cgdf.evaluator.network import cloud_normals
 from cgdf.grasp import check_grasps
 from cgdf.model.checkpoint import CheckpointError
@@ -66,6 +67,25 @@ def test_scores_are_differentiable_in_the_poses():
     logits = evaluator.grasp_logits(evaluator.embed(cloud, poses))
     (grad,) = torch.autograd.grad(logits.sum(), poses)
     assert torch.isfinite(grad).all() and grad[..., :3, 3].abs().sum() > 0
+
+
+def test_each_grasp_reads_the_cloud_points_nearest_its_axis_segment():
+    """The matmul form of the distance to the gripper's axis segment picks the same points as
+    the distance computed in each gripper's frame in float64, also for a cloud far from the
+    origin."""
+    net = GraspEvaluator(EvaluatorConfig(local_points=16))
+    g = torch.Generator().manual_seed(0)
+    for shift in (0.0, 2.0):
+        cloud = shift + 0.3 * torch.rand(2, 400, 3, generator=g)
+        centers = cloud[:, :50] + 0.03 * torch.randn(2, 50, 3, generator=g)
+        rot = random_rotations((2, 50), g)
+        local = torch.einsum("bgnj,bgjl->bgnl",
+                             (cloud[:, None] - centers[:, :, None]).double(), rot.double())
+        on_axis = local[..., 1].clamp(*net.axis)
+        distance = (local - torch.stack([0 * on_axis, on_axis, 0 * on_axis], -1)).norm(dim=-1)
+        expected = distance.topk(16, dim=-1, largest=False).indices.sort(-1).values
+        got = net._nearest_to_axis(cloud, rot, centers, 16).sort(-1).values
+        assert torch.equal(got, expected)
 
 
 def test_the_region_bit_is_required_where_the_evaluator_reads_it():
