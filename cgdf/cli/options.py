@@ -46,9 +46,9 @@ def schedule_from(args: argparse.Namespace) -> LangevinSchedule:
                             noise_start=noise[0], noise_end=noise[-1])
 
 
-def reseed_arguments(p: argparse.ArgumentParser) -> None:
-    """Re-seeding the worst grasps from the best between steps, for every command that
-    samples."""
+def reseed_arguments(p: argparse.ArgumentParser, recall: str = "auto") -> None:
+    """Re-seeding the worst grasps from the best between steps, and recalling strays (by
+    default ``recall``), for every command that samples."""
     d = Reseeding()
     g = p.add_argument_group("re-seeding")
     g.add_argument("--reseed", default="none", metavar="STEPS",
@@ -60,24 +60,40 @@ def reseed_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--reseed-by", default=None, choices=SCORES,
                    help="rank grasps by the grasp evaluator (from the cloud alone) or by the "
                         f"energy (default {d.by})")
+    g.add_argument("--recall-strays", default=recall, metavar="STEPS",
+                   help="after these outer steps, replace each grasp whose center lies farther "
+                        "than 2 cm plus the cloud's point spacing from every cloud point by a "
+                        "jittered copy of another grasp of its region; auto: 20 and 10 steps "
+                        "before the annealed stage's last, after it and every 20 fit steps after "
+                        "that (49,59,69,89,109 by default); none: never (default %(default)s)")
+
+
+def _steps(text: str, flag: str, *, auto: bool = False) -> tuple[int, ...] | None:
+    """Comma-separated outer steps, ``none`` (``()``) or, with ``auto``, ``auto`` (``None``:
+    the schedule's default)."""
+    word = text.strip().lower()
+    if word == "none":
+        return ()
+    if auto and word == "auto":
+        return None
+    try:
+        return tuple(int(t) for t in text.split(","))
+    except ValueError:
+        words = "none or auto" if auto else "none"
+        raise ValueError(f"{flag} takes comma-separated step numbers or {words}, got "
+                         f"{text!r}") from None
 
 
 def reseed_from(args: argparse.Namespace) -> Reseeding:
     """The re-seeding of :func:`reseed_arguments`' options, checked."""
-    text = args.reseed.strip()
-    steps: tuple[int, ...] = ()
-    if text.lower() != "none":
-        try:
-            steps = tuple(int(t) for t in text.split(","))
-        except ValueError:
-            raise ValueError(f"--reseed takes comma-separated step numbers or none, got "
-                             f"{args.reseed!r}") from None
+    steps = _steps(args.reseed, "--reseed")
     shape = {k: v for k, v in (("keep", args.reseed_keep), ("by", args.reseed_by))
              if v is not None}
     if shape and not steps:
         raise ValueError("--reseed-keep and --reseed-by shape the re-seeding of --reseed STEPS; "
                          "without it there is none")
-    return Reseeding(at=steps, **shape)
+    return Reseeding(at=steps, strays=_steps(args.recall_strays, "--recall-strays", auto=True),
+                     **shape)
 
 
 def lift_arguments(p: argparse.ArgumentParser) -> None:

@@ -353,7 +353,8 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     # Results do not depend on the number of worker processes; the settings, the model (its
     # bytes and δ) and the object's file all invalidate them.
     settings = {k: v for k, v in asdict(config).items() if k != "workers"}
-    if not config.reseed.at:  # results from before re-seeding existed stay valid
+    settings["reseed"] = config.reseed.for_schedule(config.schedule).key()
+    if settings["reseed"] is None:  # results from before re-seeding existed stay valid
         del settings["reseed"]
     if config.gradient == "autograd":  # results from before the choice were sampled so
         del settings["gradient"]

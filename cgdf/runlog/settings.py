@@ -87,13 +87,17 @@ def path_tails(paths: Sequence[str | os.PathLike]) -> list[str]:
 
 
 def _reseed(plan: dict | None) -> str | None:
-    """``none`` or ``49,59,69 keep 0.5 by evaluator``."""
+    """``none``, ``49,59,69 keep 0.5 by evaluator``, ``strays 49,59,69``, or both joined by
+    ``;``."""
     if plan is None:
         return None
-    if not plan.get("at"):
-        return "none"
-    steps = ",".join(str(t) for t in plan["at"])
-    return f"{steps} keep {plan.get('keep'):g} by {plan.get('by')}"
+    parts = []
+    if plan.get("at"):
+        steps = ",".join(str(t) for t in plan["at"])
+        parts.append(f"{steps} keep {plan.get('keep'):g} by {plan.get('by')}")
+    if plan.get("strays"):
+        parts.append("strays " + ",".join(str(t) for t in plan["strays"]))
+    return "; ".join(parts) or "none"
 
 
 def _noise(schedule: dict) -> str | None:

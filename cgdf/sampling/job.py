@@ -86,7 +86,8 @@ class SampleJob:
     """λ of the evaluator's guidance in the fit steps (0: none)."""
     schedule: LangevinSchedule = field(default_factory=LangevinSchedule)
     reseed: Reseeding = field(default_factory=Reseeding)
-    """Re-seeding the worst grasps from the best between steps (default: never)."""
+    """Re-seeding between steps (default: strays only, :class:`~cgdf.sampling.reseed.
+    Reseeding`)."""
     start: str = "region"
     """Start in each region's box (``region``) or the object's (``object``, the paper's)."""
     marker_every: int = 1
@@ -296,9 +297,9 @@ def _run_vcgs_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     from cgdf.sampling.output import write_samples
     from cgdf.sampling.vcgs_run import run_vcgs
 
-    if job.evaluator_weight > 0 or job.reseed.at:
-        raise ValueError("--evaluator-guidance and --reseed act between a diffusion's steps; a "
-                         "VCGS model draws its grasps in one step")
+    if job.evaluator_weight > 0 or job.reseed.at or job.reseed.strays:
+        raise ValueError("--evaluator-guidance, --reseed and --recall-strays act between a "
+                         "diffusion's steps; a VCGS model draws its grasps in one step")
     if job.regions.unconstrained:
         raise ValueError("VCGS samples on target regions; --unconstrained needs a CGDF model")
     if job.reject_collisions and not inp.has_mesh:

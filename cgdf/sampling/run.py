@@ -157,4 +157,5 @@ def _summary(result: SampleResult, free, target, sets, reject: bool,
 def _config_dict(config: SamplerConfig) -> dict:
     d = asdict(config)
     d["schedule"] = asdict(config.schedule)
+    d["reseed"] = asdict(config.reseeding)  # the recall steps the run used
     return d

@@ -18,6 +18,10 @@ With a grasp evaluator (:mod:`cgdf.evaluator`) and ``evaluator_weight`` λ > 0, 
 steer by ``E + λ·(−log P(success | H, P))`` instead: the evaluator's judgement of the grasp from
 the cloud pulls it off colliding and slipping poses while the energy keeps it on its region.
 
+Between steps (:mod:`cgdf.sampling.reseed`), grasps whose centers have left the cloud's
+neighbourhood are recalled as copies of their region's other grasps (by default after steps 49,
+59, 69, 89 and 109), and, when asked, each region's worst grasps are re-seeded from its best.
+
 The energy and its gradient come from :func:`cgdf.model.first_order.energy_and_gradient` (by
 hand, in cache-sized blocks, differentiating the steering branch only) unless
 ``gradient="autograd"`` asks for autograd through the model; both give the same values up to
@@ -46,7 +50,8 @@ from cgdf import precision as precisions
 from cgdf.model.first_order import energy_and_gradient
 from cgdf.model.noise import K_MIN, sigma
 from cgdf.runlog.records import StepRecord
-from cgdf.sampling.reseed import Reseeding, reseed
+from cgdf.sampling.reseed import (STRAY_MARGIN, Reseeding, cloud_spacing, recall_strays,
+                                  reseed, stray_grasps)
 from cgdf.sampling.job import GRADIENTS
 
 GUIDANCES = ("none", "part", "naive")
@@ -74,7 +79,8 @@ class SamplerConfig:
     gradient: str = "direct"
     """How the energy is differentiated (:data:`GRADIENTS`)."""
     reseed: Reseeding = Reseeding()
-    """Re-seeding each region's worst grasps from its best between steps (default: never)."""
+    """Re-seeding between steps: each region's worst grasps from its best (default: never),
+    and its strays (default: after steps 49, 59, 69, 89 and 109 of the default schedule)."""
 
     def __post_init__(self) -> None:
         if self.guidance not in GUIDANCES:
@@ -87,12 +93,18 @@ class SamplerConfig:
         if self.gradient not in GRADIENTS:
             raise ValueError(f"gradient: expected one of {GRADIENTS}, got {self.gradient!r}")
         last = self.schedule.steps + self.schedule.fit_steps - 1
-        if any(t >= last for t in self.reseed.at):  # the last step has none after it to settle
+        steps = self.reseeding.at + self.reseeding.strays
+        if any(t >= last for t in steps):  # the last step has none after it to settle
             raise ValueError(f"re-seeding: steps must lie before the schedule's last ({last}), "
-                             f"got {list(self.reseed.at)}")
+                             f"got {sorted(set(steps))}")
         if not (np.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"evaluator_weight must be a finite number >= 0, got "
                              f"{self.evaluator_weight}")
+
+    @property
+    def reseeding(self) -> Reseeding:
+        """``reseed`` with its default recall steps resolved for ``schedule``."""
+        return self.reseed.for_schedule(self.schedule)
 
 
 @dataclass
@@ -143,11 +155,15 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
         if sink is not None:
             sink.step(energy.record(state))
 
+    plan = config.reseeding
+    stray_distance = STRAY_MARGIN + cloud_spacing(cloud_t[0]) if plan.strays else None
+
     def after_step(t: int, c: torch.Tensor, r: torch.Tensor):
-        plan = config.reseed
-        if t not in plan.at:
-            return c, r
-        return reseed(c, r, energy.score(c, r, plan.by), plan.keep, g)
+        if t in plan.strays:
+            c, r = recall_strays(c, r, stray_grasps(c, cloud_t[0], stray_distance), g)
+        if t in plan.at:
+            c, r = reseed(c, r, energy.score(c, r, plan.by), plan.keep, g)
+        return c, r
 
     c, r = langevin(energy, c0, r0, model.config.translation_unit, config.schedule, g, on_step,
                     after_step)

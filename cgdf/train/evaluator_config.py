@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.sampling.reseed import Reseeding
 
 
@@ -35,8 +36,9 @@ class LabelSettings:
     generator samples as the guided sampler does, with an evaluator (the labeller's
     ``evaluator``): its labels then hold the poses that evaluator steers grasps to, its own
     false positives among them."""
-    reseed: Reseeding = field(default_factory=Reseeding)
-    """Re-seeding of every run (the unconstrained ones unguided, as the eval table does)."""
+    reseed: Reseeding = field(default_factory=lambda: Reseeding(strays=()))
+    """Re-seeding of every run (the unconstrained ones unguided, as the eval table does); no
+    recall of strays unless asked, as the shipped evaluator's labels were made."""
 
     @property
     def needs_evaluator(self) -> bool:
@@ -48,7 +50,8 @@ class LabelSettings:
         d = asdict(self)
         if self.evaluator_weight == 0:
             del d["evaluator_weight"]
-        if not self.reseed.at:
+        d["reseed"] = self.reseed.for_schedule(LangevinSchedule()).key()
+        if d["reseed"] is None:
             del d["reseed"]
         return d
 

@@ -155,13 +155,20 @@ def test_reseeding_by_the_evaluator_raises_its_success_and_is_logged(fitted_chai
     assert main(common + ["--reseed", "1,3", "--reseed-keep", "0.25"]) == 0
     capsys.readouterr()
     log = read_run(out)
-    assert log.metadata["sampler"]["reseed"] == {"at": [1, 3], "keep": 0.25, "by": "evaluator"}
+    # The default recall of strays comes after the annealed stage's last step (3 of 4 here).
+    assert log.metadata["sampler"]["reseed"] == {"at": [1, 3], "keep": 0.25, "by": "evaluator",
+                                                 "strays": [3]}
     assert log.metadata["evaluator"] == str(slab_evaluator)
-    assert run_settings(log.metadata)["reseed"] == "1,3 keep 0.25 by evaluator"
+    assert run_settings(log.metadata)["reseed"] == "1,3 keep 0.25 by evaluator; strays 3"
+    assert main(common + ["--overwrite", "--recall-strays", "none"]) == 0
+    capsys.readouterr()
+    assert run_settings(read_run(out).metadata)["reseed"] == "none"
     for flags, message in ((["--reseed", "1,x"], "--reseed takes comma-separated step numbers"),
                            (["--reseed", "5"], "steps must lie before the schedule's last (5)"),
                            (["--reseed", "1", "--reseed-keep", "0"], "keeps a share in (0, 1]"),
-                           (["--reseed-by", "energy"], "shape the re-seeding of --reseed STEPS")):
+                           (["--reseed-by", "energy"], "shape the re-seeding of --reseed STEPS"),
+                           (["--recall-strays", "late"], "step numbers or none or auto"),
+                           (["--recall-strays", "2,5"], "before the schedule's last (5)")):
         assert main(common + ["--overwrite"] + flags) == 2
         assert message in capsys.readouterr().err
 

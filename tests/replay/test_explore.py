@@ -62,7 +62,8 @@ def test_runs_are_named_by_the_settings_that_differ(runs):
     x, y = load_runs([runs["a"], runs["a_again"]])
     assert (x.label, y.label) == ("a", "a_again")
     short, long_ = load_runs([runs["a"], runs["long"]])
-    assert (short.label, long_.label) == ("steps=6", "steps=10")
+    # The default recall of strays follows the schedule, so it differs too.
+    assert (short.label, long_.label) == ("steps=6, reseed=strays 5", "steps=10, reseed=strays 9")
     # Every `cgdf sample` writing run.mcap: stems collide, the differing setting names them.
     p, q = load_runs([runs["a"], runs["other"]])
     assert p.label == "guidance=part, n_grasps=8, regions=2" and p.key != q.key

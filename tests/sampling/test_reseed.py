@@ -1,5 +1,6 @@
-"""Re-seeding between Langevin steps: the pure replacement rule, and its effect inside the
-sampler (the steps before it untouched, the energy of the final grasps lowered)."""
+"""Re-seeding between Langevin steps: the pure replacement rules (the worst share, and the strays
+far from the cloud), and their effect inside the sampler (the steps before untouched, the energy
+of the final grasps lowered, no stray left after a recall)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from cgdf.model.checkpoint import load_model
 from cgdf.objects import make_procedural
 from cgdf.sampling.inputs import from_object
 from cgdf.sampling.regions import random_regions
-from cgdf.sampling.reseed import JITTER_M, Reseeding, reseed
+from cgdf.sampling.reseed import (JITTER_M, STRAY_MARGIN, Reseeding, cloud_spacing,
+                                  default_stray_steps, recall_strays, reseed, stray_grasps)
 from cgdf.sampling.sampler import SamplerConfig, sample
 
 
@@ -96,3 +98,85 @@ def test_reseeding_by_the_evaluator_needs_one(fitted_chair):
                            reseed=Reseeding(at=(1,)))
     with pytest.raises(ValueError, match="re-seeding by the evaluator needs an evaluator"):
         sample(model, chair.cloud, regions, config, threshold=1e9)
+
+
+def test_strays_are_the_centers_beyond_the_distance_from_every_cloud_point():
+    cloud = torch.tensor([[0.0, 0, 0], [0.1, 0, 0], [0.3, 0, 0]])
+    assert cloud_spacing(cloud) == pytest.approx(0.1)  # nearest gaps 0.1, 0.1, 0.2
+    big = torch.rand(2500, 3, generator=torch.Generator().manual_seed(0))  # read in blocks
+    gaps = torch.cdist(big, big) + torch.diag(torch.full((2500,), float("inf")))
+    assert cloud_spacing(big) == pytest.approx(float(gaps.amin(dim=1).median()))
+    centers = torch.tensor([[[0.05, 0.0, 0.0], [0.2, 0.0, 0.0], [0.3, 0.0, 0.12]],
+                            [[0.0, 0.09, 0.0], [0.5, 0.0, 0.0], [-0.2, 0.0, 0.0]]])
+    stray = stray_grasps(centers, cloud, 0.1)
+    assert stray.tolist() == [[False, False, True], [False, True, True]]
+
+
+def test_recalled_strays_are_jittered_copies_of_their_rows_other_grasps():
+    g = torch.Generator().manual_seed(0)
+    centers = torch.rand(3, 8, 3, generator=g)
+    rotations = random_rotations((3, 8), g)
+    stray = torch.zeros(3, 8, dtype=torch.bool)
+    stray[0, [1, 5]] = True
+    stray[2] = True  # a row of strays only: nothing to copy, left as it is
+    c, r = recall_strays(centers, rotations, stray, g)
+    assert torch.equal(c[~stray[:, :, None].expand_as(c)], centers[~stray[:, :, None]
+                                                                   .expand_as(c)])
+    assert torch.equal(c[1:], centers[1:]) and torch.equal(r[1:], rotations[1:])
+    home = [i for i in range(8) if i not in (1, 5)]
+    gap = torch.cdist(c[0, [1, 5]], centers[0, home]).amin(dim=1)
+    assert (gap < 5 * JITTER_M * 3**0.5).all() and (gap > 0).all()
+    assert torch.allclose(r[0] @ r[0].transpose(-1, -2), torch.eye(3).expand(8, 3, 3),
+                          atol=1e-5)
+
+
+def test_a_recall_leaves_no_stray_and_changes_nothing_before_it(fitted_chair):
+    model, _ = load_model(fitted_chair)
+    chair = from_object(make_procedural("chair", 0), seed=0)
+    regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(0))
+    # A tiny model on a short schedule leaves many grasps off the chair: something to recall.
+    config = SamplerConfig(n_grasps=40, schedule=LangevinSchedule(steps=8, fit_steps=0), seed=3)
+    logs = [Steps(), Steps()]
+    sample(model, chair.cloud, regions, config, threshold=1e9, sink=logs[0])
+    sample(model, chair.cloud, regions, replace(config, reseed=Reseeding(strays=(6,))),
+           threshold=1e9, sink=logs[1])
+    a, b = ([s.object_from_grasp for s in log.records] for log in logs)
+    assert all(np.array_equal(x, y) for x, y in zip(a[:7], b[:7]))
+    cloud = torch.as_tensor(chair.cloud, dtype=torch.float32)
+    distance = STRAY_MARGIN + cloud_spacing(cloud)
+    grasp_center = model.grasp_center.double().numpy()
+
+    def strays(poses):
+        centers = poses[..., :3, :3] @ grasp_center + poses[..., :3, 3]
+        return stray_grasps(torch.as_tensor(centers, dtype=torch.float32), cloud, distance)
+
+    before, after = strays(a[7]).float().mean(), strays(b[7]).float().mean()
+    assert before > 0.05  # without the recall, many grasps are away from the cloud
+    assert after < 0.02  # the recall after step 6 brought them back (a jitter may not be)
+
+
+def test_recall_steps_are_checked():
+    plan = Reseeding(strays=[3, 69])
+    assert plan.strays == (3, 69) and plan.active and not plan.needs_evaluator
+    assert SamplerConfig(reseed=plan).reseed.strays == (3, 69)
+    for bad in ([-1], [True], [0.5]):
+        with pytest.raises(ValueError, match="integers >= 0"):
+            Reseeding(strays=bad)
+    with pytest.raises(ValueError, match=r"before the schedule's last \(119\)"):
+        SamplerConfig(reseed=Reseeding(strays=(119,)))
+
+
+def test_the_default_recall_follows_the_schedule():
+    assert default_stray_steps(LangevinSchedule()) == (49, 59, 69, 89, 109)
+    assert default_stray_steps(LangevinSchedule(steps=70, fit_steps=100)) == (
+        49, 59, 69, 89, 109, 129, 149)
+    assert default_stray_steps(LangevinSchedule(steps=12, fit_steps=6)) == (1, 11)
+    assert default_stray_steps(LangevinSchedule(steps=8, fit_steps=0)) == ()  # none after 7
+    # A config keeps the default unresolved, so a new schedule gets its own steps.
+    config = SamplerConfig()
+    assert config.reseed.strays is None and config.reseeding.strays[-1] == 109
+    short = replace(config, schedule=LangevinSchedule(steps=12, fit_steps=6))
+    assert short.reseeding.strays == (1, 11)
+    assert Reseeding(strays=()).for_schedule(LangevinSchedule()).strays == ()
+    with pytest.raises(ValueError, match="not resolved"):
+        Reseeding().key()
