@@ -27,8 +27,9 @@ from cgdf.sampling.regions import random_regions
 from cgdf.sampling.reseed import Reseeding
 from cgdf.sampling.sampler import SamplerConfig, sample
 
-RUNS = {"plain": {}, "guided": {"evaluator_weight": 1.0,
-                                "reseed": Reseeding(at=(49, 59, 69, 89))}}
+# Without the recall of strays, as the runs of docs/results.md were made.
+RUNS = {"plain": {"reseed": Reseeding(strays=())},
+        "guided": {"evaluator_weight": 1.0, "reseed": Reseeding(at=(49, 59, 69, 89), strays=())}}
 
 
 def collision_probability(evaluator, cloud: np.ndarray, poses: np.ndarray) -> np.ndarray:

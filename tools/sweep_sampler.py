@@ -2,7 +2,8 @@
 shipped model (or ``--model``) under each named setting (any
 :class:`~cgdf.sampling.sampler.SamplerConfig` fields, ``reseed`` and ``schedule`` as dicts;
 ``evaluator``, a checkpoint path, replaces ``--evaluator`` for that setting's guidance,
-re-seeding and ranking), and per object TG, the failure taxonomy's
+re-seeding and ranking; the sampler's defaults hold, the recall of strays among them:
+``"reseed": {"strays": []}`` turns it off), and per object TG, the failure taxonomy's
 class shares, the sampled pairs' friction-cone FC, the share of distinct grasp centers (rounded
 to 1 cm) and the FC of the top 10 arm sets by each ranking (the eval table's pipeline rows).
 Every setting sees the same clouds and regions. Run by hand:

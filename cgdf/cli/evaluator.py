@@ -122,7 +122,7 @@ def _label(args: argparse.Namespace) -> int:
                          "--free-grasps": args.free_grasps, "--evaluator": args.evaluator,
                          "--evaluator-guidance": args.evaluator_guidance,
                          "--reseed": reseed.at or None,
-                         "--recall-strays": reseed.strays or None}
+                         "--recall-strays": None if reseed.strays == () else args.recall_strays}
     dataset_options = {"--regions": args.regions, **{
         "--" + n.replace("_", "-"): getattr(args, n) for n, _ in _DATASET_OPTIONS}}
     common = dict(split=args.split, seed=args.seed, workers=args.workers,

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -219,6 +219,17 @@ def graspable(result: dict) -> bool:
     return bool(arms) and all(a > 0 for a in arms)
 
 
+def _settings_key(config: TableConfig, plan: Reseeding) -> dict:
+    """The settings that key cached results, with the re-seeding ``plan`` (resolved)."""
+    settings = {k: v for k, v in asdict(config).items() if k != "workers"}
+    settings["reseed"] = plan.key()
+    if settings["reseed"] is None:  # results from before re-seeding existed stay valid
+        del settings["reseed"]
+    if config.gradient == "autograd":  # results from before the choice were sampled so
+        del settings["gradient"]
+    return settings
+
+
 def _value(result: dict, setting: str, metric: str) -> float | None:
     r = result.get(setting, {})
     if metric in ("fc", "fc_worst"):
@@ -352,19 +363,17 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         (label, s): [] for label in loaded for s in splits}
     # Results do not depend on the number of worker processes; the settings, the model (its
     # bytes and δ) and the object's file all invalidate them.
-    settings = {k: v for k, v in asdict(config).items() if k != "workers"}
-    settings["reseed"] = config.reseed.for_schedule(config.schedule).key()
-    if settings["reseed"] is None:  # results from before re-seeding existed stay valid
-        del settings["reseed"]
-    if config.gradient == "autograd":  # results from before the choice were sampled so
-        del settings["gradient"]
+    settings = _settings_key(config, config.reseed.for_schedule(config.schedule))
+    # VCGS draws in one step: no recall of strays touches its runs, so none keys its results.
+    vcgs_settings = _settings_key(config, replace(config.reseed, strays=()))
     for label, split, i, name in track(tasks, "eval table", enabled=progress):
         cache = out / "objects" / label / split / f"{name}.json"
         model, threshold, digest, (judge, judge_hash) = loaded[label]
         source = Path(data) / "grasps" / f"{name}.h5"
         stat = source.stat()
         identity = [str(source.resolve()), stat.st_size, stat.st_mtime_ns]
-        settings_key = json.dumps({**settings, "model": digest, "threshold": threshold,
+        settings_key = json.dumps({**(settings if threshold is not None else vcgs_settings),
+                                   "model": digest, "threshold": threshold,
                                    "object": identity, "evaluator": judge_hash},
                                   sort_keys=True, default=str)
         result = _cached(cache, settings_key, config.regions)

@@ -55,9 +55,9 @@ class Reseeding:
             if getattr(self, name) is None:
                 continue
             steps = tuple(getattr(self, name))
-            object.__setattr__(self, name, steps)
             if any(isinstance(t, bool) or not isinstance(t, int) or t < 0 for t in steps):
                 raise ValueError(f"re-seeding: steps must be integers >= 0, got {list(steps)}")
+            object.__setattr__(self, name, tuple(sorted(set(steps))))
         if self.by not in SCORES:
             raise ValueError(f"re-seeding: ranks by one of {SCORES}, got {self.by!r}")
         if not 0 < self.keep <= 1:
@@ -96,10 +96,12 @@ class Reseeding:
 
 def default_stray_steps(schedule: LangevinSchedule) -> tuple[int, ...]:
     """The default recall: 20 and 10 steps before the annealed stage's last step, after it,
-    and every 20 steps of the fit stage after that, each that leaves a step after it (49, 59,
-    69, 89 and 109 in the default schedule: grasps also drift off in the fit stage)."""
+    and every 20 steps of the fit stage after that (49, 59, 69, 89 and 109 in the default
+    schedule: grasps also drift off in the fit stage); each in the annealed stage's second half
+    or later, where the noise no longer spreads copies far, and with a step after it."""
     end, last = schedule.steps - 1, schedule.steps + schedule.fit_steps - 1
-    return tuple(t for t in (end - 20, end - 10, *range(end, last, 20)) if 0 <= t < last)
+    return tuple(t for t in (end - 20, end - 10, *range(end, last, 20))
+                 if schedule.steps // 2 <= t < last)
 
 
 def reseed(centers: torch.Tensor, rotations: torch.Tensor, score: torch.Tensor, keep: float,

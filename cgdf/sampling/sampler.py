@@ -93,10 +93,11 @@ class SamplerConfig:
         if self.gradient not in GRADIENTS:
             raise ValueError(f"gradient: expected one of {GRADIENTS}, got {self.gradient!r}")
         last = self.schedule.steps + self.schedule.fit_steps - 1
-        steps = self.reseeding.at + self.reseeding.strays
-        if any(t >= last for t in steps):  # the last step has none after it to settle
-            raise ValueError(f"re-seeding: steps must lie before the schedule's last ({last}), "
-                             f"got {sorted(set(steps))}")
+        for what, steps in (("re-seeding", self.reseeding.at),
+                            ("the recall of strays", self.reseeding.strays)):
+            if any(t >= last for t in steps):  # the last step has none after it to settle
+                raise ValueError(f"{what}: steps must lie before the schedule's last ({last}), "
+                                 f"got {list(steps)}")
         if not (np.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"evaluator_weight must be a finite number >= 0, got "
                              f"{self.evaluator_weight}")

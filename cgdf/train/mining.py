@@ -22,6 +22,7 @@ from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.grasp import check_grasps
 from cgdf.model import GraspEnergyModel
 from cgdf.sampling.regions import random_regions
+from cgdf.sampling.reseed import Reseeding
 from cgdf.sampling.sampler import SamplerConfig, sample
 from cgdf.train.config import MiningConfig
 
@@ -89,13 +90,13 @@ class NegativeMiner:
         guidance, so the two parts of a round start from different grasps)."""
         s = self.config
         seed = self.seed * 1_000_003 + step * 4099 + index + (1 << 40 if guidance == "part" else 0)
-        # Object starts, as every recipe was trained with (region starts are the sampler's
-        # default since; mining with them is untried).
+        # Object starts and no recall of strays, as every recipe was trained with (both are the
+        # sampler's defaults since; mining with them is untried).
         return SamplerConfig(n_grasps=n_grasps or s.grasps, guidance=guidance, start="object",
                              schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps,
                                                        noise_start=s.noise_scale,
                                                        noise_end=s.noise_scale),
-                             seed=seed)
+                             seed=seed, reseed=Reseeding(strays=()))
 
     def fill(self, items: list[GraspItem], step: int) -> None:
         """Replaces the first ``per_object`` negatives of each item whose object has a pool by

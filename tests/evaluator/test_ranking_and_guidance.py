@@ -254,6 +254,9 @@ def test_guided_labels_then_a_fine_tune_on_two_label_directories(fitted_chair, t
     assert main(["evaluator", "label", "--source", "dataset", "--data", str(tiny_data), "--out",
                  str(tmp_path / "x"), "--reseed", "49", "--no-progress"]) == 2
     assert "--reseed: options of --source generator" in capsys.readouterr().err
+    assert main(["evaluator", "label", "--source", "dataset", "--data", str(tiny_data), "--out",
+                 str(tmp_path / "x"), "--recall-strays", "auto", "--no-progress"]) == 2
+    assert "--recall-strays: options of --source generator" in capsys.readouterr().err
     with pytest.raises(ValueError, match="needs an evaluator"):
         make_labels(fitted_chair, tiny_data, tmp_path / "y",
                     settings=LabelSettings(evaluator_weight=1), max_objects=1, progress=False)

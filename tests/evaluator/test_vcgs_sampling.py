@@ -77,9 +77,10 @@ def test_a_vcgs_run_through_the_command_line_reads_like_a_cgdf_run(
 
     assert explore(["diff", str(vcgs), str(cgdf)]) == 0
     assert "arch" in capsys.readouterr().out
-    assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
-                 "--evaluator-guidance", "1", "--no-progress"]) == 2
-    assert "draws its grasps in one step" in capsys.readouterr().err
+    for flags in (["--evaluator-guidance", "1"], ["--recall-strays", "1"]):
+        assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
+                     *flags, "--no-progress"]) == 2
+        assert "draws its grasps in one step" in capsys.readouterr().err
     assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
                  "--unconstrained", "--no-progress"]) == 2
     assert "needs a CGDF model" in capsys.readouterr().err

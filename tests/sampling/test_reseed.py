@@ -48,18 +48,20 @@ def test_reseeding_by_energy_keeps_the_earlier_steps_and_lowers_the_final_energy
     chair = from_object(make_procedural("chair", 0), seed=0)
     regions = random_regions(chair.cloud, 2, 100, np.random.default_rng(0))
     schedule = LangevinSchedule(steps=12, fit_steps=6)
-    config = SamplerConfig(n_grasps=40, schedule=schedule, seed=3)
+    config = SamplerConfig(n_grasps=40, schedule=schedule, seed=3, reseed=Reseeding(strays=()))
     plain = sample(model, chair.cloud, regions, config, threshold=1e9)
     seeded = sample(model, chair.cloud, regions,
-                    replace(config, reseed=Reseeding(at=(11,), by="energy")), threshold=1e9)
+                    replace(config, reseed=Reseeding(at=(11,), by="energy", strays=())),
+                    threshold=1e9)
     worst = lambda e: np.sort(e, axis=1)[:, -10:].mean()  # noqa: E731
     assert worst(np.maximum(seeded.e_full, seeded.e_part)) < worst(
         np.maximum(plain.e_full, plain.e_part))
     # Up to the re-seeding, the two runs are the same; the step after it starts elsewhere.
     logs = [Steps(), Steps()]
     sample(model, chair.cloud, regions, config, threshold=1e9, sink=logs[0])
-    sample(model, chair.cloud, regions, replace(config, reseed=Reseeding(at=(7,), by="energy")),
-           threshold=1e9, sink=logs[1])
+    sample(model, chair.cloud, regions,
+           replace(config, reseed=Reseeding(at=(7,), by="energy", strays=())), threshold=1e9,
+           sink=logs[1])
     a, b = ([s.object_from_grasp for s in log.records] for log in logs)
     assert all(np.array_equal(x, y) for x, y in zip(a[:8], b[:8]))
     assert not np.array_equal(a[8], b[8])
@@ -128,6 +130,10 @@ def test_recalled_strays_are_jittered_copies_of_their_rows_other_grasps():
     assert (gap < 5 * JITTER_M * 3**0.5).all() and (gap > 0).all()
     assert torch.allclose(r[0] @ r[0].transpose(-1, -2), torch.eye(3).expand(8, 3, 3),
                           atol=1e-5)
+    # Each recalled rotation is a small turn (0.05 rad per axis) of some grasp it copied.
+    turns = torch.einsum("aij,bkj->abik", r[0, [1, 5]], rotations[0, home])
+    angles = torch.arccos(((turns.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
+    assert (angles.amin(dim=1) < 0.3).all() and (angles.amin(dim=1) > 0).all()
 
 
 def test_a_recall_leaves_no_stray_and_changes_nothing_before_it(fitted_chair):
@@ -170,13 +176,23 @@ def test_the_default_recall_follows_the_schedule():
     assert default_stray_steps(LangevinSchedule()) == (49, 59, 69, 89, 109)
     assert default_stray_steps(LangevinSchedule(steps=70, fit_steps=100)) == (
         49, 59, 69, 89, 109, 129, 149)
-    assert default_stray_steps(LangevinSchedule(steps=12, fit_steps=6)) == (1, 11)
-    assert default_stray_steps(LangevinSchedule(steps=8, fit_steps=0)) == ()  # none after 7
+    # Never in the annealed stage's first half, and never at the last step.
+    assert default_stray_steps(LangevinSchedule(steps=12, fit_steps=6)) == (11,)
+    assert default_stray_steps(LangevinSchedule(steps=21, fit_steps=6)) == (10, 20)
+    assert default_stray_steps(LangevinSchedule(steps=8, fit_steps=0)) == ()
     # A config keeps the default unresolved, so a new schedule gets its own steps.
     config = SamplerConfig()
     assert config.reseed.strays is None and config.reseeding.strays[-1] == 109
     short = replace(config, schedule=LangevinSchedule(steps=12, fit_steps=6))
-    assert short.reseeding.strays == (1, 11)
+    assert short.reseeding.strays == (11,)
     assert Reseeding(strays=()).for_schedule(LangevinSchedule()).strays == ()
     with pytest.raises(ValueError, match="not resolved"):
         Reseeding().key()
+
+
+def test_cache_keys_of_plans_without_a_recall_are_those_from_before_it():
+    assert Reseeding(strays=()).key() is None
+    assert Reseeding(at=(59, 49), strays=()).key() == {"at": (49, 59), "keep": 0.5,
+                                                       "by": "evaluator"}
+    assert Reseeding(strays=(69, 49, 49)).key() == {"at": (), "keep": 0.5, "by": "evaluator",
+                                                    "strays": (49, 69)}
