@@ -1,4 +1,5 @@
-"""One check for the numeric fields of the frozen settings dataclasses (model, training, lift)."""
+"""Checks for the numeric fields of the frozen settings dataclasses (model, training, lift,
+evaluator, labels, distillation)."""
 
 from __future__ import annotations
 
@@ -20,3 +21,11 @@ def check_numbers(settings, prefix: str, *, skip: tuple[str, ...] = (),
         if not (number and math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
             raise ValueError(f"{prefix}{f.name} must be {'>= 0' if zero_ok else positive}, "
                              f"got {value}")
+
+
+def check_counts(settings, prefix: str, names: tuple[str, ...]) -> None:
+    """Raises ``ValueError("{prefix}{name} must be >= 1, got …")`` for the first of ``names``
+    whose value in ``settings`` is below 1."""
+    for name in names:
+        if getattr(settings, name) < 1:
+            raise ValueError(f"{prefix}{name} must be >= 1, got {getattr(settings, name)}")

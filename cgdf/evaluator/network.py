@@ -26,6 +26,7 @@ from torch import nn
 from torch.nn.functional import logsigmoid
 
 from cgdf import kin
+from cgdf.config_checks import check_counts
 
 LOGITS = ("collision", "contacts", "antipodal")
 """The per-grasp logits, in order."""
@@ -53,9 +54,8 @@ class EvaluatorConfig:
         if self.gripper not in kin.GRIPPERS:
             raise ValueError(f"evaluator: unknown gripper {self.gripper!r}; known: "
                              f"{list(kin.GRIPPERS)}")
-        for name in ("local_points", "point_hidden", "head_hidden", "set_hidden"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"evaluator: {name} must be >= 1, got {getattr(self, name)}")
+        check_counts(self, "evaluator: ", ("local_points", "point_hidden", "head_hidden",
+                                           "set_hidden"))
         if self.normal_neighbours < 3:
             raise ValueError(f"evaluator: normal_neighbours must be >= 3 (a plane), got "
                              f"{self.normal_neighbours}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from cgdf.config_checks import check_numbers
+from cgdf.config_checks import check_counts, check_numbers
 
 
 @dataclass(frozen=True)
@@ -35,11 +35,10 @@ class DistillConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.closing_points <= 6:
             raise ValueError(f"closing_points must be in 0..6, got {self.closing_points}")
-        for name in ("query_points", "steps", "batch", "poses_per_object",
-                     "trajectory_grasps", "record_every", "regions", "region_points",
-                     "cloud_points"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"DistillConfig.{name} must be >= 1, got {getattr(self, name)}")
+        check_counts(self, "DistillConfig.", ("query_points", "steps", "batch",
+                                              "poses_per_object", "trajectory_grasps",
+                                              "record_every", "regions", "region_points",
+                                              "cloud_points"))
         check_numbers(self, "DistillConfig.", skip=("seed",), may_be_zero=("closing_points",))
 
     def to_dict(self) -> dict:

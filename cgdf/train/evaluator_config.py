@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+from cgdf.config_checks import check_counts
 from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.sampling.reseed import Reseeding
 
@@ -56,9 +57,8 @@ class LabelSettings:
         return d
 
     def __post_init__(self) -> None:
-        for name in ("part_grasps", "free_grasps", "regions", "region_size", "cloud_points"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"label settings: {name} must be >= 1, got {getattr(self, name)}")
+        check_counts(self, "label settings: ", ("part_grasps", "free_grasps", "regions",
+                                                "region_size", "cloud_points"))
         if not (math.isfinite(self.evaluator_weight) and self.evaluator_weight >= 0):
             raise ValueError(f"label settings: evaluator_weight must be a finite number >= 0, "
                              f"got {self.evaluator_weight}")
@@ -91,9 +91,7 @@ class DatasetLabelSettings:
     """Random pairs among all grasps, and as many again among the good ones."""
 
     def __post_init__(self) -> None:
-        for name in ("regions_per_object", "positives"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"label settings: {name} must be >= 1, got {getattr(self, name)}")
+        check_counts(self, "label settings: ", ("regions_per_object", "positives"))
         for name in ("perturbations", "random_grasps", "random_pairs"):
             if getattr(self, name) < 0:
                 raise ValueError(f"label settings: {name} must be >= 0, got {getattr(self, name)}")
