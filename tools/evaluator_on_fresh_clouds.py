@@ -24,11 +24,11 @@ from cgdf.grasp import check_grasps
 from cgdf.model.checkpoint import load_model
 from cgdf.objects.surface import sample_surface
 from cgdf.sampling.regions import random_regions
-from cgdf.sampling.reseed import Reseeding
+from cgdf.sampling.reseed import NEVER, Reseeding
 from cgdf.sampling.sampler import SamplerConfig, sample
 
 # Without the recall of strays, as the runs of docs/results.md were made.
-RUNS = {"plain": {"reseed": Reseeding(strays=())},
+RUNS = {"plain": {"reseed": NEVER},
         "guided": {"evaluator_weight": 1.0, "reseed": Reseeding(at=(49, 59, 69, 89), strays=())}}
 
 

@@ -25,7 +25,7 @@ from cgdf.model import GraspEnergyModel, pose_to_center_rotation
 from cgdf.model.noise import K_MIN
 from cgdf.objects.surface import sample_surface
 from cgdf.progress import ProgressBar
-from cgdf.sampling.reseed import Reseeding
+from cgdf.sampling.reseed import NEVER
 from cgdf.sampling.sampler import SamplerConfig, sample
 
 
@@ -73,7 +73,7 @@ def evaluate_object(model: GraspEnergyModel, path: str | os.PathLike, *, n_grasp
     cloud = torch.as_tensor(cloud_np, dtype=torch.float32).unsqueeze(0)
     # No recall of strays: single-arm quality measures the model's own samples, as before it.
     config = SamplerConfig(n_grasps=n_grasps, guidance="none", schedule=schedule, seed=seed,
-                           reseed=Reseeding(strays=()))
+                           reseed=NEVER)
     result = sample(model, cloud_np, None, config, threshold=float("inf"))
     mesh = f.mesh.to_kin()
     check = check_grasps(mesh, result.object_from_grasp[0], gripper=model.config.gripper)

@@ -94,6 +94,12 @@ class Reseeding:
         return self.strays
 
 
+NEVER = Reseeding(strays=())
+"""No re-seeding and no recall of strays: the sampler as it ran before the recall existed, as
+the shipped models' mining, the shipped student's teacher runs and the shipped evaluator's
+labels were made."""
+
+
 def default_stray_steps(schedule: LangevinSchedule) -> tuple[int, ...]:
     """The default recall: 20 and 10 steps before the annealed stage's last step, after it,
     and every 20 steps of the fit stage after that (49, 59, 69, 89 and 109 in the default

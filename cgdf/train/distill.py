@@ -34,7 +34,7 @@ from cgdf.model.noise import sigma
 from cgdf.objects.surface import sample_surface
 from cgdf.runlog.records import StepRecord
 from cgdf.sampling.regions import random_regions
-from cgdf.sampling.reseed import Reseeding
+from cgdf.sampling.reseed import NEVER
 from cgdf.sampling.sampler import SamplerConfig, sample
 from cgdf.train.distill_config import DistillConfig
 from cgdf.train.trainer import calibrate_threshold
@@ -119,7 +119,7 @@ def record_trajectories(teacher: GraspEnergyModel, cloud: np.ndarray, regions: l
     ``config.record_every``-th step."""
     recorder = _Recorder(config.record_every)
     sample(teacher, cloud, regions, SamplerConfig(n_grasps=config.trajectory_grasps, seed=seed,
-                                                  reseed=Reseeding(strays=())),
+                                                  reseed=NEVER),
            threshold=0.0, sink=recorder)
     return TrajectoryPoses(
         cloud=torch.as_tensor(cloud, dtype=torch.float32).unsqueeze(0), regions=regions,

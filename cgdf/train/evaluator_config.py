@@ -5,11 +5,11 @@ dataclasses: the command line reads their defaults without loading torch)."""
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 from cgdf.config_checks import check_counts
 from cgdf.diffusion.schedule import LangevinSchedule
-from cgdf.sampling.reseed import Reseeding
+from cgdf.sampling.reseed import NEVER, Reseeding
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class LabelSettings:
     generator samples as the guided sampler does, with an evaluator (the labeller's
     ``evaluator``): its labels then hold the poses that evaluator steers grasps to, its own
     false positives among them."""
-    reseed: Reseeding = field(default_factory=lambda: Reseeding(strays=()))
+    reseed: Reseeding = NEVER
     """Re-seeding of every run (the unconstrained ones unguided, as the eval table does); no
     recall of strays unless asked, as the shipped evaluator's labels were made."""
 

@@ -22,7 +22,7 @@ from cgdf.diffusion.schedule import LangevinSchedule
 from cgdf.grasp import check_grasps
 from cgdf.model import GraspEnergyModel
 from cgdf.sampling.regions import random_regions
-from cgdf.sampling.reseed import Reseeding
+from cgdf.sampling.reseed import NEVER
 from cgdf.sampling.sampler import SamplerConfig, sample
 from cgdf.train.config import MiningConfig
 
@@ -96,7 +96,7 @@ class NegativeMiner:
                              schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps,
                                                        noise_start=s.noise_scale,
                                                        noise_end=s.noise_scale),
-                             seed=seed, reseed=Reseeding(strays=()))
+                             seed=seed, reseed=NEVER)
 
     def fill(self, items: list[GraspItem], step: int) -> None:
         """Replaces the first ``per_object`` negatives of each item whose object has a pool by
