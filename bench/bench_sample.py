@@ -1,9 +1,9 @@
 """Sampling benchmarks: 300 part-guided grasps on a procedural chair with the shipped small model,
-with and without the full per-step log, with the grasp evaluator guiding the fit steps and
-ranking the arm sets, the energy's gradient by hand (the default) against autograd (the
-reference), the VCGS baseline's sampler (four draws per kept grasp, kept and ranked by VCGS's
-own evaluator) on the same regions, and the same workload on the paper-size architecture
-(random weights, our code) as the reference.
+with and without the full per-step log, re-seeded by the grasp evaluator (``cgdf sample``'s
+defaults), with the evaluator guiding the fit steps and ranking the arm sets, the energy's
+gradient by hand (the default) against autograd (the reference), the VCGS baseline's sampler
+(four draws per kept grasp, kept and ranked by VCGS's own evaluator) on the same regions, and
+the same workload on the paper-size architecture (random weights, our code) as the reference.
 
 ``--profile`` breaks one logged run down by stage (energy and gradient, the log, the rest) and
 the energy's arithmetic by operator class; ``--evaluator-calls`` times one call of evaluator
@@ -41,19 +41,21 @@ from cgdf.evaluator import load_evaluator
 from cgdf.model.vcgs import load_vcgs
 from cgdf.sampling.vcgs_run import run_vcgs
 from cgdf.sampling.regions import random_regions
+from cgdf.sampling.reseed import Reseeding
 from cgdf.sampling.run import run
 from cgdf.sampling.sampler import SamplerConfig
 
 
 def timed(model, inp, regions, n, log_path: Path | None, evaluator=None, weight: float = 0.0,
-          **config) -> tuple[float, float, int]:
-    """Wall seconds, CPU seconds of this process and the log's size of one run."""
+          rank_by: str | None = None, **config) -> tuple[float, float, int]:
+    """Wall seconds, CPU seconds of this process and the log's size of one run (arm sets
+    ranked by the evaluator when there is one, unless ``rank_by`` says otherwise)."""
     sink = McapRunLog(log_path, overwrite=True) if log_path else None
     t, cpu = time.perf_counter(), time.process_time()
     config = SamplerConfig(n_grasps=n, guidance="part", evaluator_weight=weight, **config)
     run(model, inp.cloud, regions, config, threshold=0.0, sink=sink, mesh=inp.mesh(),
         mesh_arrays=(inp.vertices, inp.faces) if log_path else None, evaluator=evaluator,
-        rank_by="evaluator" if evaluator is not None else "energy")
+        rank_by=rank_by or ("evaluator" if evaluator is not None else "energy"))
     if sink is not None:
         sink.close()
     seconds, cpu = time.perf_counter() - t, time.process_time() - cpu
@@ -310,14 +312,20 @@ def main() -> None:
         p = args.precision
         # Interleaved repeats, medians: single runs on this machine vary by up to 20 %.
         student = load_model(args.student)[0] if args.student else None
+        cli = dict(rank_by="energy", reseed=Reseeding(at=None))  # `cgdf sample`'s defaults
         res = interleaved({
             "bare": lambda: timed(model, inp, regions, per_region, None, precision=p),
             **({"student logged": lambda: timed(student, inp, regions, per_region, log,
                                                 precision=p),
                 "student judged": lambda: timed(student, inp, regions, per_region, log,
                                                 evaluator, args.evaluator_guidance,
-                                                precision=p)} if student else {}),
+                                                precision=p),
+                "student re-seeded": lambda: timed(student, inp, regions, per_region, log,
+                                                   evaluator, precision=p, **cli)}
+               if student else {}),
             "logged": lambda: timed(model, inp, regions, per_region, log, precision=p),
+            "re-seeded": lambda: timed(model, inp, regions, per_region, log, evaluator,
+                                       precision=p, **cli),
             "judged": lambda: timed(model, inp, regions, per_region, log, evaluator,
                                     args.evaluator_guidance, precision=p),
             "autograd": lambda: timed(model, inp, regions, per_region, log, precision=p,
@@ -335,6 +343,10 @@ def main() -> None:
         print(f"  with the log, evaluator guidance (λ {args.evaluator_guidance}) and ranking "
               f"{judged:6.2f} / {judged_cpu:6.2f} s   {judged / logged:.2f}x the logged run   "
               f"goal 15 s -> {15 / judged:.1f}x")
+        seeded, seeded_cpu, _ = res["re-seeded"]
+        print(f"  with the log, `cgdf sample`'s defaults (re-seeded by the evaluator, ranked by "
+              f"energy) {seeded:6.2f} / {seeded_cpu:6.2f} s   {seeded / logged:.2f}x the logged "
+              f"run   goal 15 s -> {15 / seeded:.1f}x")
         print(f"  with the log, autograd's gradient (the reference) {auto:6.2f} / "
               f"{auto_cpu:6.2f} s   autograd / by hand: {auto / logged:.2f}x wall, "
               f"{auto_cpu / logged_cpu:.2f}x CPU")
@@ -343,7 +355,9 @@ def main() -> None:
             print(f"  the student ({Path(args.student).name}, {student.config.n_points} query "
                   f"points against {model.config.n_points}): logged {s_log:6.2f} / "
                   f"{s_log_cpu:6.2f} s ({logged / s_log:.2f}x faster), with the evaluator "
-                  f"{s_j:6.2f} / {s_j_cpu:6.2f} s ({judged / s_j:.2f}x)   goal 15 s")
+                  f"{s_j:6.2f} / {s_j_cpu:6.2f} s ({judged / s_j:.2f}x), with `cgdf sample`'s "
+                  f"defaults {res['student re-seeded'][0]:6.2f} / "
+                  f"{res['student re-seeded'][1]:6.2f} s   goal 15 s")
         if args.compare_precision:
             res = interleaved({q: (lambda q=q: timed(model, inp, regions, per_region, log,
                                                      precision=q))

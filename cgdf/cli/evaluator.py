@@ -70,7 +70,7 @@ def register(sub) -> None:
     generator.add_argument("--evaluator-guidance", type=float, default=None, metavar="LAMBDA",
                            help="evaluator guidance of the part-guided runs' fit steps "
                                 f"({s['evaluator_weight']}: none)")
-    reseed_arguments(label, recall="none")
+    reseed_arguments(label, recall="none", reseed="none")
     d = defaults(DatasetLabelSettings)
     dataset = label.add_argument_group("--source dataset")
     dataset.add_argument("--regions", type=Path, default=None, metavar="DIR",
@@ -121,7 +121,7 @@ def _label(args: argparse.Namespace) -> int:
     generator_options = {"--model": args.model, "--part-grasps": args.part_grasps,
                          "--free-grasps": args.free_grasps, "--evaluator": args.evaluator,
                          "--evaluator-guidance": args.evaluator_guidance,
-                         "--reseed": reseed.at or None,
+                         "--reseed": None if reseed.at == () else args.reseed,
                          "--recall-strays": None if reseed.strays == () else args.recall_strays}
     dataset_options = {"--regions": args.regions, **{
         "--" + n.replace("_", "-"): getattr(args, n) for n, _ in _DATASET_OPTIONS}}

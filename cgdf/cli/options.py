@@ -46,15 +46,18 @@ def schedule_from(args: argparse.Namespace) -> LangevinSchedule:
                             noise_start=noise[0], noise_end=noise[-1])
 
 
-def reseed_arguments(p: argparse.ArgumentParser, recall: str = "auto") -> None:
-    """Re-seeding the worst grasps from the best between steps, and recalling strays (by
-    default ``recall``), for every command that samples."""
+def reseed_arguments(p: argparse.ArgumentParser, recall: str = "auto",
+                     reseed: str = "auto") -> None:
+    """Re-seeding the worst grasps from the best between steps (by default ``reseed``), and
+    recalling strays (by default ``recall``), for every command that samples."""
     d = Reseeding()
     g = p.add_argument_group("re-seeding")
-    g.add_argument("--reseed", default="none", metavar="STEPS",
-                   help="after these outer steps (comma-separated, 0-based; e.g. 49,59,69 in "
-                        "the annealed stage), replace each region's worst grasps by jittered "
-                        "copies of its best; none: never")
+    g.add_argument("--reseed", default=reseed, metavar="STEPS",
+                   help="after these outer steps (comma-separated, 0-based), replace each "
+                        "region's worst grasps by jittered copies of its best; auto: 20 and 10 "
+                        "steps before the annealed stage's last, after it and 20 fit steps "
+                        "later (49,59,69,89 by default); none: never, the paper's sampler "
+                        "(default %(default)s)")
     g.add_argument("--reseed-keep", type=float, default=None, metavar="SHARE",
                    help=f"the share of each region's grasps a re-seeding keeps (default {d.keep})")
     g.add_argument("--reseed-by", default=None, choices=SCORES,
@@ -86,10 +89,10 @@ def _steps(text: str, flag: str, *, auto: bool = False) -> tuple[int, ...] | Non
 
 def reseed_from(args: argparse.Namespace) -> Reseeding:
     """The re-seeding of :func:`reseed_arguments`' options, checked."""
-    steps = _steps(args.reseed, "--reseed")
+    steps = _steps(args.reseed, "--reseed", auto=True)
     shape = {k: v for k, v in (("keep", args.reseed_keep), ("by", args.reseed_by))
              if v is not None}
-    if shape and not steps:
+    if shape and steps == ():
         raise ValueError("--reseed-keep and --reseed-by shape the re-seeding of --reseed STEPS; "
                          "without it there is none")
     return Reseeding(at=steps, strays=_steps(args.recall_strays, "--recall-strays", auto=True),

@@ -364,8 +364,8 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
     # Results do not depend on the number of worker processes; the settings, the model (its
     # bytes and δ) and the object's file all invalidate them.
     settings = _settings_key(config, config.reseed.for_schedule(config.schedule))
-    # VCGS draws in one step: no recall of strays touches its runs, so none keys its results.
-    vcgs_settings = _settings_key(config, replace(config.reseed, strays=()))
+    # VCGS draws in one step: no re-seeding or recall touches its runs, so none keys its results.
+    vcgs_settings = _settings_key(config, replace(config.reseed, at=(), strays=()))
     for label, split, i, name in track(tasks, "eval table", enabled=progress):
         cache = out / "objects" / label / split / f"{name}.json"
         model, threshold, digest, (judge, judge_hash) = loaded[label]

@@ -87,7 +87,8 @@ class SampleJob:
     schedule: LangevinSchedule = field(default_factory=LangevinSchedule)
     reseed: Reseeding = field(default_factory=Reseeding)
     """Re-seeding between steps (default: strays only, :class:`~cgdf.sampling.reseed.
-    Reseeding`)."""
+    Reseeding`; ``cgdf sample`` passes ``at=None``, the evaluator's re-seeding at the schedule's
+    default steps)."""
     start: str = "region"
     """Start in each region's box (``region``) or the object's (``object``, the paper's)."""
     marker_every: int = 1

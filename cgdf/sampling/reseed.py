@@ -4,7 +4,9 @@ grasps that float away, collide or slip (the failure taxonomy's classes, which s
 end of the annealed stage and do not leave it; docs/results.md).
 
 A grasp's score is the grasp evaluator's −log P(success) from the cloud alone (``by="evaluator"``)
-or the steering energy at the smallest noise (``by="energy"``); lower is better in both.
+or the steering energy at the smallest noise (``by="energy"``); lower is better in both. The
+command line re-seeds by the evaluator at :func:`default_reseed_steps` unless told otherwise; a
+plan built in code re-seeds only when asked.
 
 *Strays* are recalled the same way but by a rule, not a share: a grasp whose center lies farther
 from every cloud point than :data:`STRAY_MARGIN` plus the cloud's own point spacing cannot be on
@@ -37,10 +39,12 @@ the nearest sample of the surface is up to a spacing farther)."""
 
 @dataclass(frozen=True)
 class Reseeding:
-    """When and how a run re-seeds (the default: never)."""
+    """When and how a run re-seeds (the default: never; the command line's: ``at=None``)."""
 
-    at: tuple[int, ...] = ()
-    """Outer steps (0-based) after which each region's worst grasps are re-seeded."""
+    at: tuple[int, ...] | None = ()
+    """Outer steps (0-based) after which each region's worst grasps are re-seeded; ``None``:
+    the schedule's default (:func:`default_reseed_steps`, resolved by :meth:`for_schedule`;
+    the command line's default); ``()``: never."""
     keep: float = 0.5
     """The share of each region's grasps a re-seeding keeps."""
     by: str = "evaluator"
@@ -65,18 +69,20 @@ class Reseeding:
 
     @property
     def needs_evaluator(self) -> bool:
-        return bool(self.at) and self.by == "evaluator"
+        """Whether the plan ranks by the evaluator (the default steps, unresolved, count)."""
+        return self.at != () and self.by == "evaluator"
 
     def for_schedule(self, schedule: LangevinSchedule) -> Reseeding:
-        """This plan with the default recall steps filled in for ``schedule``."""
-        if self.strays is not None:
-            return self
-        return replace(self, strays=default_stray_steps(schedule))
+        """This plan with the default re-seeding and recall steps filled in for ``schedule``."""
+        filled = {name: default(schedule) for name, default in (
+            ("at", default_reseed_steps), ("strays", default_stray_steps))
+            if getattr(self, name) is None}
+        return replace(self, **filled) if filled else self
 
     @property
     def active(self) -> bool:
         """Whether the run replaces any grasps between steps (the plan resolved)."""
-        return bool(self.at or self._resolved_strays())
+        return bool(self._resolved("at") or self._resolved("strays"))
 
     def key(self) -> dict | None:
         """The plan (resolved) as cached results record it: ``None`` when inactive, and
@@ -87,11 +93,13 @@ class Reseeding:
         d = {"at": self.at, "keep": self.keep, "by": self.by}
         return {**d, "strays": self.strays} if self.strays else d
 
-    def _resolved_strays(self) -> tuple[int, ...]:
-        if self.strays is None:
-            raise ValueError("re-seeding: the recall steps are not resolved for a schedule "
+    def _resolved(self, name: str) -> tuple[int, ...]:
+        steps = getattr(self, name)
+        if steps is None:
+            what = "re-seeding" if name == "at" else "recall"
+            raise ValueError(f"re-seeding: the {what} steps are not resolved for a schedule "
                              "(Reseeding.for_schedule)")
-        return self.strays
+        return steps
 
 
 NEVER = Reseeding(strays=())
@@ -103,11 +111,28 @@ labels were made."""
 def default_stray_steps(schedule: LangevinSchedule) -> tuple[int, ...]:
     """The default recall: 20 and 10 steps before the annealed stage's last step, after it,
     and every 20 steps of the fit stage after that (49, 59, 69, 89 and 109 in the default
-    schedule: grasps also drift off in the fit stage); each in the annealed stage's second half
-    or later, where the noise no longer spreads copies far, and with a step after it."""
-    end, last = schedule.steps - 1, schedule.steps + schedule.fit_steps - 1
-    return tuple(t for t in (end - 20, end - 10, *range(end, last, 20))
-                 if schedule.steps // 2 <= t < last)
+    schedule: grasps also drift off in the fit stage)."""
+    end, last = _ends(schedule)
+    return _in_reach(schedule, (end - 20, end - 10, *range(end, last, 20)))
+
+
+def default_reseed_steps(schedule: LangevinSchedule) -> tuple[int, ...]:
+    """The command line's default re-seeding: 20 and 10 steps before the annealed stage's last
+    step, after it, and 20 fit steps later (49, 59, 69 and 89 in the default schedule)."""
+    end, _ = _ends(schedule)
+    return _in_reach(schedule, (end - 20, end - 10, end, end + 20))
+
+
+def _ends(schedule: LangevinSchedule) -> tuple[int, int]:
+    """The annealed stage's last outer step and the run's last."""
+    return schedule.steps - 1, schedule.steps + schedule.fit_steps - 1
+
+
+def _in_reach(schedule: LangevinSchedule, steps) -> tuple[int, ...]:
+    """The ``steps`` in the annealed stage's second half or later, where the noise no longer
+    spreads copies far, that have a step after them."""
+    _, last = _ends(schedule)
+    return tuple(t for t in steps if schedule.steps // 2 <= t < last)
 
 
 def reseed(centers: torch.Tensor, rotations: torch.Tensor, score: torch.Tensor, keep: float,

@@ -149,7 +149,7 @@ def sample(model: GraspEnergyModel, cloud: np.ndarray, regions: list[np.ndarray]
     device = model.query_offsets.device.type
     energy = _GuidedEnergy(model, full, parts, config.guidance, gradient=config.gradient,
                            precision=precisions.resolve(config.precision, device))
-    if config.evaluator_weight > 0 or config.reseed.needs_evaluator:
+    if config.evaluator_weight > 0 or config.reseeding.needs_evaluator:
         energy.add_evaluator(evaluator, cloud_t, config.evaluator_weight)
 
     def on_step(state: StepState) -> None:
@@ -294,12 +294,12 @@ def check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
     """Refuses an evaluator (or its absence) that cannot serve ``config`` with ``model``."""
     if config.evaluator_weight > 0 and evaluator is None:
         raise ValueError("evaluator guidance (evaluator_weight > 0) needs an evaluator")
-    if config.reseed.needs_evaluator and evaluator is None:
+    if config.reseeding.needs_evaluator and evaluator is None:
         raise ValueError("re-seeding by the evaluator needs an evaluator")
     if evaluator is not None and evaluator.config.gripper != model.config.gripper:
         raise ValueError(f"the evaluator judges the {evaluator.config.gripper!r} gripper, the "
                          f"model samples for {model.config.gripper!r}")
-    if (config.evaluator_weight > 0 or config.reseed.needs_evaluator) \
+    if (config.evaluator_weight > 0 or config.reseeding.needs_evaluator) \
             and evaluator.config.region_bit:
         raise ValueError("this evaluator reads target regions (a VCGS evaluator); guidance and "
                          "re-seeding take one that judges grasps from the cloud alone")

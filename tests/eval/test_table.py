@@ -73,6 +73,9 @@ def test_bad_table_inputs(fitted_chair, chair_only, tmp_path, capsys):
         assert "--noise-scale takes one or two finite values >= 0" in capsys.readouterr().err
     assert main(base + ["--n-grasps", "0"]) == 2
     assert "--n-grasps must be >= 1" in capsys.readouterr().err
+    # The default re-seeding ranks by the evaluator: without one, the table says how to go on.
+    assert main(base + ["--no-evaluator"]) == 2
+    assert "add --reseed none, or --reseed-by energy" in capsys.readouterr().err
     with pytest.raises(ValueError, match="both named 'model'"):
         run_table([fitted_chair, fitted_chair], chair_only, tmp_path, config=QUICK, progress=False)
     with pytest.raises(ValueError, match="max_objects: expected at least 1"):

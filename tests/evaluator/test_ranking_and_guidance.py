@@ -160,13 +160,18 @@ def test_reseeding_by_the_evaluator_raises_its_success_and_is_logged(fitted_chai
                                                  "strays": [3]}
     assert log.metadata["evaluator"] == str(slab_evaluator)
     assert run_settings(log.metadata)["reseed"] == "1,3 keep 0.25 by evaluator; strays 3"
-    assert main(common + ["--overwrite", "--recall-strays", "none"]) == 0
+    assert main(common + ["--overwrite", "--reseed", "none", "--recall-strays", "none"]) == 0
     capsys.readouterr()
     assert run_settings(read_run(out).metadata)["reseed"] == "none"
+    # By default the evaluator re-seeds after the annealed stage's last step too (3 of 4).
+    assert main(common + ["--overwrite", "--recall-strays", "none"]) == 0
+    capsys.readouterr()
+    assert run_settings(read_run(out).metadata)["reseed"] == "3 keep 0.5 by evaluator"
     for flags, message in ((["--reseed", "1,x"], "--reseed takes comma-separated step numbers"),
                            (["--reseed", "5"], "steps must lie before the schedule's last (5)"),
                            (["--reseed", "1", "--reseed-keep", "0"], "keeps a share in (0, 1]"),
-                           (["--reseed-by", "energy"], "shape the re-seeding of --reseed STEPS"),
+                           (["--reseed", "none", "--reseed-by", "energy"],
+                            "shape the re-seeding of --reseed STEPS"),
                            (["--recall-strays", "late"], "step numbers or none or auto"),
                            (["--recall-strays", "2,5"], "before the schedule's last (5)")):
         assert main(common + ["--overwrite"] + flags) == 2

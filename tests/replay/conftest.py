@@ -1,4 +1,5 @@
-"""Two short real runs (and one longer) sampled with the tiny fitted model."""
+"""Two short real runs (and one longer) sampled with the tiny fitted model, without the
+evaluator's re-seeding: 8 grasps a region, half of them copies, would leave few arm sets to show."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ def _sample(fitted_chair, chair_only, out, seed, steps="6", where=("--regions", 
 
     assert main(["sample", str(chair_only / "grasps" / "chair_000000.h5"), "--model",
                  str(fitted_chair), "--out", str(out), *where, "--n-grasps", n_grasps,
-                 "--steps", steps, "--fit-steps", "2", "--seed", str(seed), "--no-progress"]) == 0
+                 "--steps", steps, "--fit-steps", "2", "--seed", str(seed), "--reseed", "none",
+                 "--no-progress"]) == 0
     return out
 
 

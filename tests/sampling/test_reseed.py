@@ -17,7 +17,8 @@ from cgdf.objects import make_procedural
 from cgdf.sampling.inputs import from_object
 from cgdf.sampling.regions import random_regions
 from cgdf.sampling.reseed import (JITTER_M, STRAY_MARGIN, Reseeding, cloud_spacing,
-                                  default_stray_steps, recall_strays, reseed, stray_grasps)
+                                  default_reseed_steps, default_stray_steps, recall_strays, reseed,
+                                  stray_grasps)
 from cgdf.sampling.sampler import SamplerConfig, sample
 
 
@@ -186,8 +187,24 @@ def test_the_default_recall_follows_the_schedule():
     short = replace(config, schedule=LangevinSchedule(steps=12, fit_steps=6))
     assert short.reseeding.strays == (11,)
     assert Reseeding(strays=()).for_schedule(LangevinSchedule()).strays == ()
-    with pytest.raises(ValueError, match="not resolved"):
+    with pytest.raises(ValueError, match="recall steps are not resolved"):
         Reseeding().key()
+
+
+def test_the_default_reseeding_follows_the_schedule():
+    assert default_reseed_steps(LangevinSchedule()) == (49, 59, 69, 89)
+    assert default_reseed_steps(LangevinSchedule(steps=12, fit_steps=6)) == (11,)
+    assert default_reseed_steps(LangevinSchedule(steps=70, fit_steps=10)) == (49, 59, 69)
+    assert default_reseed_steps(LangevinSchedule(steps=8, fit_steps=0)) == ()
+    # The library's default never re-seeds; the command line's (None) takes the schedule's.
+    assert SamplerConfig().reseeding.at == ()
+    auto = SamplerConfig(reseed=Reseeding(at=None))
+    assert auto.reseed.needs_evaluator and auto.reseeding.at == (49, 59, 69, 89)
+    short = replace(auto, schedule=LangevinSchedule(steps=12, fit_steps=6))
+    assert short.reseeding.at == (11,) and short.reseeding.strays == (11,)
+    assert not Reseeding(at=None, by="energy").needs_evaluator
+    with pytest.raises(ValueError, match="re-seeding steps are not resolved"):
+        Reseeding(at=None, strays=()).key()
 
 
 def test_cache_keys_of_plans_without_a_recall_are_those_from_before_it():
