@@ -158,9 +158,9 @@ def _eval_table(args: argparse.Namespace) -> int:
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
     if args.no_evaluator and args.evaluator is not None:
         raise ValueError("--evaluator and --no-evaluator: choose one")
-    if args.no_evaluator and config.reseed.needs_evaluator:
-        raise ValueError("--no-evaluator: re-seeding (--reseed, by default after 49,59,69,89) "
-                         "ranks by the evaluator; add --reseed none, or --reseed-by energy")
+    if args.no_evaluator and config.reseed.for_schedule(config.schedule).needs_evaluator:
+        raise ValueError("--no-evaluator: re-seeding (--reseed, on by default) ranks by the "
+                         "evaluator; add --reseed none, or --reseed-by energy")
     from cgdf.checkpoints import DEFAULT_EVALUATOR, VCGS_EVALUATOR
 
     evaluator = None if args.no_evaluator else args.evaluator or DEFAULT_EVALUATOR

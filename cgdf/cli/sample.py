@@ -10,7 +10,7 @@ from cgdf.cli.options import (add_command, defaults, progress_argument, reseed_a
                               reseed_from, schedule_arguments, schedule_from, seed_argument,
                               start_argument)
 from cgdf.precision import PRECISIONS
-from cgdf.runlog.records import RunSummary
+from cgdf.runlog.records import NO_GRASP_P, RunSummary
 from cgdf.sampling.job import GRADIENTS, RANKINGS, RegionRequest, SampleJob
 
 
@@ -176,6 +176,10 @@ def print_summary(job: SampleJob, s: RunSummary, has_mesh: bool) -> None:
         per = ", ".join(f"{k} {v:.1%}" for k, v in s.on_target_per_region.items())
         print(f"  on target (center within 6 cm): {s.on_target:.1%} ({per}); "
               f"among kept {s.on_target_kept:.1%}")
+    for name, best in (s.best_success_per_region or {}).items():
+        if best < NO_GRASP_P:
+            print(f"  {name}: the evaluator expects few or no grasps here to hold (best "
+                  f"P(success) {best:.2f} < {NO_GRASP_P}); another region may serve better")
     if has_mesh:
         print(f"  collision-free {s.collision_free:.1%}; kept and collision-free "
               f"{s.kept_and_collision_free:.1%}"

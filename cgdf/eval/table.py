@@ -329,7 +329,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
 
     if evaluator is None and config.evaluator_weight > 0:
         raise ValueError("evaluator guidance needs an evaluator")
-    if evaluator is None and config.reseed.needs_evaluator:
+    if evaluator is None and config.reseed.for_schedule(config.schedule).needs_evaluator:
         raise ValueError("re-seeding by the evaluator needs an evaluator")
     judges = {}  # checkpoint -> (evaluator, hash), each loaded once
 

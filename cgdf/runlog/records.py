@@ -56,6 +56,11 @@ class RunEnd:
     """Counts and shares for the closing summary (kept, on target, collisions, best sets)."""
 
 
+NO_GRASP_P = 0.5
+"""A region whose best final grasp the evaluator gives a lower P(success) than this is reported
+as holding few or no grasps that close (how the bar was set: docs/results.md)."""
+
+
 @dataclass
 class RunSummary:
     """The closing counts and shares of a sampling run (the run log's and the grasps file's
@@ -84,6 +89,9 @@ class RunSummary:
     """What "kept" means when it is not ``e < threshold`` (a VCGS run: the evaluator's odds)."""
     best_set_success: float | None = None
     """The grasp evaluator's success probability of the best set (when ranked by it)."""
+    best_success_per_region: dict[str, float] | None = None
+    """The grasp evaluator's highest P(success) among each region's final grasps (when the run
+    had an evaluator and regions)."""
 
     def to_dict(self) -> dict:
         """The JSON form: fields that are ``None`` are left out."""

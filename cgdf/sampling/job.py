@@ -132,7 +132,7 @@ class SampleJob:
     @property
     def uses_evaluator(self) -> bool:
         return (self.rank == "evaluator" or self.evaluator_weight > 0
-                or self.reseed.needs_evaluator)
+                or self.reseed.for_schedule(self.schedule).needs_evaluator)
 
     @property
     def evaluator_path(self) -> Path | None:

@@ -82,7 +82,8 @@ class Reseeding:
     @property
     def active(self) -> bool:
         """Whether the run replaces any grasps between steps (the plan resolved)."""
-        return bool(self._resolved("at") or self._resolved("strays"))
+        at, strays = self._resolved("at"), self._resolved("strays")
+        return bool(at or strays)
 
     def key(self) -> dict | None:
         """The plan (resolved) as cached results record it: ``None`` when inactive, and

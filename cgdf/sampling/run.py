@@ -98,12 +98,18 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
     usable = result.kept.copy()
     if reject_collisions:
         usable &= free
+    log_p = None  # (R, G) the evaluator's log P(success) of every final grasp
+    if evaluator is not None and regions:
+        log_p = regions_log_success(evaluator, cloud, result.object_from_grasp, regions)
     sets = assemble(result.object_from_grasp, result.e_full, usable, gripper=gripper,
                     max_sets=max_sets, mesh=mesh if rank_by == "force_closure" else None,
-                    **(evaluator_ranking(evaluator, cloud, result.object_from_grasp, regions)
-                       if rank_by == "evaluator" else {}))
+                    **(evaluator_ranking(evaluator, cloud, result.object_from_grasp, regions,
+                                         log_p=log_p) if rank_by == "evaluator" else {}))
     summary = _summary(result, free, target, sets, reject_collisions, names)
     summary.kept_rule = kept_rule
+    if log_p is not None:
+        summary.best_success_per_region = {n: float(np.exp(row.max()))
+                                           for n, row in zip(names, log_p)}
     if sink is not None:
         k = result.object_from_grasp.shape[0]
         sink.finish(RunEnd(
@@ -115,10 +121,11 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
 
 
 def evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.ndarray,
-                      regions: list[np.ndarray]) -> dict:
+                      regions: list[np.ndarray], *, log_p: np.ndarray | None = None) -> dict:
     """``assemble``'s arguments for ranking by the evaluator: each grasp's cost is its
-    −log P(success), each shortlisted set's score its log P(success) as a set. An evaluator that
-    reads target regions reads grasp row ``r`` and arm ``r`` of a set with region ``r``.
+    −log P(success) (``log_p``, when already computed), each shortlisted set's score its
+    log P(success) as a set. An evaluator that reads target regions reads grasp row ``r`` and
+    arm ``r`` of a set with region ``r``.
 
     Raises:
         ValueError: the evaluator reads regions and there are none (unconstrained sampling).
@@ -128,7 +135,9 @@ def evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.nd
         if not regions:
             raise ValueError(UNCONSTRAINED_REGION_BIT)
         masks = region_masks(len(cloud), regions)
-    return {"cost": -regions_log_success(evaluator, cloud, poses, regions),
+    if log_p is None:
+        log_p = regions_log_success(evaluator, cloud, poses, regions)
+    return {"cost": -log_p,
             "score_sets": lambda sets: set_log_success(evaluator, cloud, sets, masks)}
 
 

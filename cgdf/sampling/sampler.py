@@ -302,7 +302,8 @@ def check_evaluator(model: GraspEnergyModel, evaluator: GraspEvaluator | None,
     if (config.evaluator_weight > 0 or config.reseeding.needs_evaluator) \
             and evaluator.config.region_bit:
         raise ValueError("this evaluator reads target regions (a VCGS evaluator); guidance and "
-                         "re-seeding take one that judges grasps from the cloud alone")
+                         "re-seeding take one that judges grasps from the cloud alone (to rank "
+                         "by it alone, sample with --reseed none)")
 
 
 def _as_cloud(cloud) -> torch.Tensor:

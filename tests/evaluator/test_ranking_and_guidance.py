@@ -110,6 +110,10 @@ def test_rank_evaluator_and_guidance_through_the_command_line(fitted_chair, slab
     first = sum(arm[r, g] for r, g in enumerate(sets[0]))
     last = sum(arm[r, g] for r, g in enumerate(sets[-1]))
     assert first >= last - 1.0
+    # The summary keeps each region's best score by the evaluator.
+    best = log.final.summary.best_success_per_region
+    assert list(best) == log.region_names
+    assert np.allclose(list(best.values()), np.exp(arm.max(axis=1)), rtol=1e-5)
     assert main(common + ["--overwrite", "--evaluator-guidance", "-1"]) == 2
     assert "--evaluator-guidance must be a finite number >= 0" in capsys.readouterr().err
     assert main(common[:-1] + [str(tmp_path / "none.pt"), "--overwrite", "--rank",
@@ -120,12 +124,30 @@ def test_rank_evaluator_and_guidance_through_the_command_line(fitted_chair, slab
     vcgs_judge = save_evaluator(tmp_path / "bit.pt",
                                 GraspEvaluator(EvaluatorConfig(region_bit=True, local_points=8)))
     fresh = tmp_path / "refused.mcap"
-    refused = common[:-1] + [str(vcgs_judge), "--evaluator-guidance", "1"]
+    refused = common[:-1] + [str(vcgs_judge), "--reseed", "none", "--evaluator-guidance", "1"]
     refused[refused.index("--out") + 1] = str(fresh)
     assert main(refused) == 2
     assert "re-seeding take one that judges grasps from the cloud alone" in \
         capsys.readouterr().err
     assert not list(tmp_path.glob("refused*"))  # refused before the log opened
+    # It can rank, but not re-seed: the default re-seeding refuses it and says how to go on.
+    ranked = refused[:refused.index("--reseed")] + ["--rank", "evaluator"]
+    assert main(ranked) == 2
+    assert "sample with --reseed none" in capsys.readouterr().err
+    assert main(ranked + ["--reseed", "none"]) == 0
+
+
+def test_a_region_the_evaluator_scores_low_everywhere_is_named_in_the_summary(tmp_path, capsys):
+    from cgdf.cli.sample import print_summary
+    from cgdf.runlog.records import NO_GRASP_P, RunSummary
+    from cgdf.sampling.job import SampleJob
+
+    summary = RunSummary(grasps=20, threshold=-5.0, kept=0.5, steps=120, sets=0,
+                         best_success_per_region={"seat": 0.93, "bottom": NO_GRASP_P - 0.01})
+    print_summary(SampleJob(out=tmp_path / "run.mcap"), summary, has_mesh=False)
+    lines = [x for x in capsys.readouterr().out.splitlines() if "few or no grasps" in x]
+    assert lines == ["  bottom: the evaluator expects few or no grasps here to hold (best "
+                     "P(success) 0.49 < 0.5); another region may serve better"]
 
 
 def test_reseeding_by_the_evaluator_raises_its_success_and_is_logged(fitted_chair,

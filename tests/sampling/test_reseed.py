@@ -5,6 +5,7 @@ of the final grasps lowered, no stray left after a recall)."""
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from cgdf.sampling.regions import random_regions
 from cgdf.sampling.reseed import (JITTER_M, STRAY_MARGIN, Reseeding, cloud_spacing,
                                   default_reseed_steps, default_stray_steps, recall_strays, reseed,
                                   stray_grasps)
+from cgdf.sampling.job import SampleJob
 from cgdf.sampling.sampler import SamplerConfig, sample
 
 
@@ -203,6 +205,17 @@ def test_the_default_reseeding_follows_the_schedule():
     short = replace(auto, schedule=LangevinSchedule(steps=12, fit_steps=6))
     assert short.reseeding.at == (11,) and short.reseeding.strays == (11,)
     assert not Reseeding(at=None, by="energy").needs_evaluator
+    # A schedule whose default has no step needs no evaluator once resolved.
+    tiny = Reseeding(at=None).for_schedule(LangevinSchedule(steps=8, fit_steps=0))
+    assert tiny.at == () and not tiny.needs_evaluator
+    job = SampleJob(out=Path("run.mcap"), schedule=LangevinSchedule(steps=8, fit_steps=0),
+                    reseed=Reseeding(at=None))
+    assert not job.uses_evaluator and job.evaluator_path is None
+    # Cached results key on the steps the default resolves to, as if they had been given.
+    assert Reseeding(at=None).for_schedule(LangevinSchedule()).key() == Reseeding(
+        at=(49, 59, 69, 89)).for_schedule(LangevinSchedule()).key()
+    with pytest.raises(ValueError, match="recall steps are not resolved"):
+        Reseeding(at=(49,)).key()  # the recall's steps unresolved, though re-seeding has some
     with pytest.raises(ValueError, match="re-seeding steps are not resolved"):
         Reseeding(at=None, strays=()).key()
 
