@@ -158,7 +158,7 @@ def _eval_table(args: argparse.Namespace) -> int:
                          lift=lift_from(args), workers=args.workers, seed=args.seed)
     if args.no_evaluator and args.evaluator is not None:
         raise ValueError("--evaluator and --no-evaluator: choose one")
-    if args.no_evaluator and config.reseed.for_schedule(config.schedule).needs_evaluator:
+    if args.no_evaluator and config.reseeding.needs_evaluator:
         raise ValueError("--no-evaluator: re-seeding (--reseed, on by default) ranks by the "
                          "evaluator; add --reseed none, or --reseed-by energy")
     from cgdf.checkpoints import DEFAULT_EVALUATOR, VCGS_EVALUATOR

@@ -105,6 +105,11 @@ class TableConfig:
     """How the sampler differentiates the energy (:attr:`cgdf.sampling.sampler.SamplerConfig.
     gradient`); tables cached before the choice existed were sampled with ``autograd``."""
 
+    @property
+    def reseeding(self) -> Reseeding:
+        """``reseed`` with its default re-seeding and recall steps resolved for ``schedule``."""
+        return self.reseed.for_schedule(self.schedule)
+
 
 def _object(path: str | os.PathLike, config: TableConfig, seed: int):
     """An object's grasp file, exact mesh, cloud and random regions (the same for every model)."""
@@ -329,7 +334,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
 
     if evaluator is None and config.evaluator_weight > 0:
         raise ValueError("evaluator guidance needs an evaluator")
-    if evaluator is None and config.reseed.for_schedule(config.schedule).needs_evaluator:
+    if evaluator is None and config.reseeding.needs_evaluator:
         raise ValueError("re-seeding by the evaluator needs an evaluator")
     judges = {}  # checkpoint -> (evaluator, hash), each loaded once
 
@@ -363,7 +368,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
         (label, s): [] for label in loaded for s in splits}
     # Results do not depend on the number of worker processes; the settings, the model (its
     # bytes and δ) and the object's file all invalidate them.
-    settings = _settings_key(config, config.reseed.for_schedule(config.schedule))
+    settings = _settings_key(config, config.reseeding)
     # VCGS draws in one step: no re-seeding or recall touches its runs, so none keys its results.
     vcgs_settings = _settings_key(config, replace(config.reseed, at=(), strays=()))
     for label, split, i, name in track(tasks, "eval table", enabled=progress):

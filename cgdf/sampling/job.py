@@ -130,9 +130,14 @@ class SampleJob:
                              f"{self.evaluator_weight}")
 
     @property
+    def reseeding(self) -> Reseeding:
+        """``reseed`` with its default re-seeding and recall steps resolved for ``schedule``."""
+        return self.reseed.for_schedule(self.schedule)
+
+    @property
     def uses_evaluator(self) -> bool:
         return (self.rank == "evaluator" or self.evaluator_weight > 0
-                or self.reseed.for_schedule(self.schedule).needs_evaluator)
+                or self.reseeding.needs_evaluator)
 
     @property
     def evaluator_path(self) -> Path | None:

@@ -104,7 +104,7 @@ class SamplerConfig:
 
     @property
     def reseeding(self) -> Reseeding:
-        """``reseed`` with its default recall steps resolved for ``schedule``."""
+        """``reseed`` with its default re-seeding and recall steps resolved for ``schedule``."""
         return self.reseed.for_schedule(self.schedule)
 
 
