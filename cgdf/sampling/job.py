@@ -303,9 +303,11 @@ def _run_vcgs_job(job: SampleJob, inp: SampleInput) -> RunSummary:
     from cgdf.sampling.output import write_samples
     from cgdf.sampling.vcgs_run import run_vcgs
 
-    if job.evaluator_weight > 0 or job.reseed.at or job.reseed.strays:
-        raise ValueError("--evaluator-guidance, --reseed and --recall-strays act between a "
-                         "diffusion's steps; a VCGS model draws its grasps in one step")
+    shaped = (job.reseed.keep, job.reseed.by) != (Reseeding().keep, Reseeding().by)
+    if job.evaluator_weight > 0 or job.reseed.at or job.reseed.strays or shaped:
+        raise ValueError("--evaluator-guidance, --reseed (and its --reseed-keep, --reseed-by) "
+                         "and --recall-strays act between a diffusion's steps; a VCGS model "
+                         "draws its grasps in one step")
     if job.regions.unconstrained:
         raise ValueError("VCGS samples on target regions; --unconstrained needs a CGDF model")
     if job.reject_collisions and not inp.has_mesh:

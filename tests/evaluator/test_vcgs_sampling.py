@@ -77,7 +77,8 @@ def test_a_vcgs_run_through_the_command_line_reads_like_a_cgdf_run(
 
     assert explore(["diff", str(vcgs), str(cgdf)]) == 0
     assert "arch" in capsys.readouterr().out
-    for flags in (["--evaluator-guidance", "1"], ["--recall-strays", "1"]):
+    for flags in (["--evaluator-guidance", "1"], ["--recall-strays", "1"],
+                  ["--reseed-by", "energy"], ["--reseed-keep", "0.25"]):
         assert main(["sample", h5, "--model", str(vcgs_chair), "--out", str(vcgs), "--overwrite",
                      *flags, "--no-progress"]) == 2
         assert "draws its grasps in one step" in capsys.readouterr().err
