@@ -67,7 +67,8 @@ def _sampling_arguments(p: argparse.ArgumentParser, n_grasps: int | None = None)
     p.add_argument("--rank", default=d["rank"].replace("_", "-"),
                    choices=[r.replace("_", "-") for r in RANKINGS],
                    help="rank arm sets by summed energy, by the force closure of their contacts "
-                        "(needs a mesh) or by the grasp evaluator (the cloud alone)")
+                        "(needs a mesh; from every grasp, kept or not) or by the grasp evaluator "
+                        "(the cloud alone)")
     p.add_argument("--evaluator", type=Path, default=None, metavar="CKPT",
                    help="grasp evaluator for --rank evaluator and --evaluator-guidance, and what "
                         "keeps a VCGS model's draws (default: the shipped evaluator_small.pt; "

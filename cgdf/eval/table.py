@@ -8,9 +8,10 @@ every region); naive sampling on the region cloud alone (SE, the "w/o PD" ablati
 reconstruction's CD.
 
 Beside the paper's protocol (raw samples, every sampled set) the pipeline's: the part-guided run's
-kept grasps assembled into the ten best arm sets (grippers apart, not intersecting), ranked by
-summed energy, by the grasp evaluator from the cloud alone, or by exact checks on the mesh, and
-the share of those sets in force closure (mean over objects, and the worst object).
+grasps assembled into the ten best arm sets (grippers apart, not intersecting), ranked by summed
+energy or by the grasp evaluator from the cloud alone (both from the kept grasps), or by exact
+checks on the mesh (from every grasp), and the share of those sets in force closure (mean over
+objects, and the worst object).
 
 A VCGS checkpoint among the models gets the constrained rows and the pipeline rows only: its
 sampler draws four times the grasps per region and its own evaluator (trained the VCGS way, with
@@ -188,8 +189,9 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
 
 def pipeline_metrics(result, cloud: np.ndarray, regions: list[np.ndarray], mesh: kin.Mesh,
                      gripper: str, evaluator, config: TableConfig) -> dict:
-    """The pipeline rows of one object: the top arm sets of a part-guided run's kept grasps by
-    each ranking, and the share of them in force closure (no valid set: 0, a failure)."""
+    """The pipeline rows of one object: the top arm sets of a part-guided run by each ranking
+    (from its kept grasps; by exact checks from all of them, which the checks judge), and the
+    share of them in force closure (no valid set: 0, a failure)."""
     from cgdf.sampling.run import evaluator_ranking
 
     rankings = {"pipeline_energy": {}, "pipeline_exact": {"mesh": mesh}}
@@ -198,7 +200,8 @@ def pipeline_metrics(result, cloud: np.ndarray, regions: list[np.ndarray], mesh:
                                                            result.object_from_grasp, regions)
     out = {}
     for name, how in rankings.items():
-        sets = assemble(result.object_from_grasp, result.e_full, result.kept, gripper=gripper,
+        usable = None if "mesh" in how else result.kept
+        sets = assemble(result.object_from_grasp, result.e_full, usable, gripper=gripper,
                         max_sets=config.top_sets, mu=config.mu, **how)
         fc = 0.0
         if sets:

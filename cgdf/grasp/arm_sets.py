@@ -14,8 +14,10 @@ from cgdf.grasp.centers import grasp_centers
 from cgdf.grasp.checks import check_grasps
 
 FAILED_GRASP_COST = 1e6
-"""Added to the cost of a grasp that fails the exact check, so it is a candidate only after
-every grasp that passes (ranking with a mesh)."""
+"""Ranking with a mesh, added to a grasp's cost once for each tier it falls below: collision-free
+and antipodal first, then collision-free with both jaws touching (alone it slips, but a set's
+other arms may still close it), then the rest (a set with such an arm never closes); energy
+orders each tier."""
 MAX_COMBINATIONS = 200_000
 """Candidates per region are cut so that candidates^K stays below this."""
 
@@ -50,8 +52,8 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     no two of its grippers intersect and their grasp centers are at least ``min_distance``
     apart. A shortlist of the best (20 × ``max_sets``) can then be re-ranked: with a ``mesh``,
     by the friction-cone ε of their jaw contacts (sets whose jaws miss or whose grippers collide
-    count as failures), the candidates then being the grasps that pass the exact single-grasp
-    check first (energy orders each group); with ``score_sets`` (poses ``(S, K, 4, 4)`` →
+    count as failures), the candidates then taken tier by tier of the exact single-grasp check
+    (:data:`FAILED_GRASP_COST`); with ``score_sets`` (poses ``(S, K, 4, 4)`` →
     scores ``(S,)``, higher is better), by its scores. The summed cost breaks ties. A single
     region gives one-arm sets.
     """
@@ -63,9 +65,10 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     k_arms, g = energy.shape
     usable = np.ones_like(energy, dtype=bool) if usable is None else np.asarray(usable, bool)
     if cost is None and mesh is not None:
-        flat = poses.reshape(-1, 4, 4)
-        passed = check_grasps(mesh, flat, gripper=gripper, mu=mu).success.reshape(energy.shape)
-        cost = energy + np.where(passed, 0.0, FAILED_GRASP_COST)
+        check = check_grasps(mesh, poses.reshape(-1, 4, 4), gripper=gripper, mu=mu)
+        touching = check.contacts & ~check.collision
+        tier = (~check.success).astype(float) + (~touching).astype(float)
+        cost = energy + FAILED_GRASP_COST * tier.reshape(energy.shape)
     cost = energy if cost is None else np.asarray(cost, dtype=np.float64)
     if cost.shape != energy.shape:
         raise ValueError(f"cost: expected shape {energy.shape} (the energies'), got {cost.shape}")

@@ -95,7 +95,8 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
     if regions:
         target = np.stack([target_grasps(result.object_from_grasp[i], cloud[r], gripper=gripper)
                            for i, r in enumerate(regions)])
-    usable = result.kept.copy()
+    # The mesh's checks judge every grasp themselves; the other rankings take the kept ones.
+    usable = np.ones_like(result.kept) if rank_by == "force_closure" else result.kept.copy()
     if reject_collisions:
         usable &= free
     log_p = None  # (R, G) the evaluator's log P(success) of every final grasp

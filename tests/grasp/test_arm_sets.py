@@ -1,5 +1,5 @@
 """Arm-set assembly: candidates by cost, re-ranking by a scorer or by the mesh, whose candidates
-are the grasps that pass the exact check."""
+are the grasps that pass the exact check, then those whose jaws touch without colliding."""
 
 from __future__ import annotations
 
@@ -57,3 +57,35 @@ def test_a_cost_picks_the_candidates_and_a_scorer_orders_the_sets(slab_regions):
         assemble(poses, energy, cost=np.zeros(3))
     with pytest.raises(ValueError, match=r"score_sets: expected \d+ scores, got shape \(2,\)"):
         assemble(poses, energy, max_sets=8, score_sets=lambda s: np.zeros(2))
+
+
+def test_with_a_mesh_grasps_that_touch_come_before_those_that_collide(slab_regions):
+    """A region without an antipodal grasp: its candidates are the ones whose jaws touch without
+    colliding (a set's other arm may still close it), not the colliding ones of lower energy."""
+    mesh, poses, energy = slab_regions
+    rng = np.random.default_rng(1)
+    slipping = edge_grasps(rng, 6, tilt=0.6, edges=(1,))  # jaws touch, normals outside the cone
+    region_1 = np.concatenate([slipping, poses[1, 6:]])  # then the colliding ones
+    check = check_grasps(mesh, region_1)
+    assert (check.contacts & ~check.collision & ~check.antipodal)[:6].all()
+    assert check.collision[6:].all()
+    two = np.stack([poses[0], region_1])
+    sets = assemble(two, energy, max_sets=3, candidates=6, mesh=mesh)
+    assert sets and all(s.grasps[0] < 6 and s.grasps[1] < 6 for s in sets)
+    assert sets[0].fc_closed
+
+
+def test_ranking_by_force_closure_takes_grasps_the_threshold_did_not_keep(slab_regions):
+    from cgdf.sampling.run import conclude
+    from cgdf.sampling.sampler import SampleResult
+
+    mesh, poses, energy = slab_regions
+    result = SampleResult(poses, energy, energy, np.zeros((2, 12), bool), -100.0, 1)
+    cloud = poses[:, :, :3, 3].reshape(-1, 3)  # the regions' own grasp positions
+    regions = [np.arange(12), np.arange(12, 24)]
+    by_energy = conclude(result, cloud, regions, ["a", "b"], "da2", mesh=mesh)
+    assert by_energy.sets == []  # nothing kept, nothing to combine
+    by_checks = conclude(result, cloud, regions, ["a", "b"], "da2", mesh=mesh,
+                         rank_by="force_closure")
+    assert by_checks.sets and by_checks.sets[0].fc_closed
+    assert all(g < 6 for g in by_checks.sets[0].grasps)
