@@ -192,15 +192,16 @@ def pipeline_metrics(result, cloud: np.ndarray, regions: list[np.ndarray], mesh:
     """The pipeline rows of one object: the top arm sets of a part-guided run by each ranking
     (from its kept grasps; by exact checks from all of them, which the checks judge), and the
     share of them in force closure (no valid set: 0, a failure)."""
-    from cgdf.sampling.run import evaluator_ranking
+    from cgdf.sampling.run import evaluator_ranking, ranking_candidates
 
-    rankings = {"pipeline_energy": {}, "pipeline_exact": {"mesh": mesh}}
+    rankings = {"pipeline_energy": ("energy", {}),
+                "pipeline_exact": ("force_closure", {"mesh": mesh})}
     if evaluator is not None:
-        rankings["pipeline_evaluator"] = evaluator_ranking(evaluator, cloud,
-                                                           result.object_from_grasp, regions)
+        rankings["pipeline_evaluator"] = ("evaluator", evaluator_ranking(
+            evaluator, cloud, result.object_from_grasp, regions))
     out = {}
-    for name, how in rankings.items():
-        usable = None if "mesh" in how else result.kept
+    for name, (rank_by, how) in rankings.items():
+        usable = ranking_candidates(result.kept, rank_by)
         sets = assemble(result.object_from_grasp, result.e_full, usable, gripper=gripper,
                         max_sets=config.top_sets, mu=config.mu, **how)
         fc = 0.0

@@ -95,8 +95,7 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
     if regions:
         target = np.stack([target_grasps(result.object_from_grasp[i], cloud[r], gripper=gripper)
                            for i, r in enumerate(regions)])
-    # The mesh's checks judge every grasp themselves; the other rankings take the kept ones.
-    usable = np.ones_like(result.kept) if rank_by == "force_closure" else result.kept.copy()
+    usable = ranking_candidates(result.kept, rank_by)
     if reject_collisions:
         usable &= free
     log_p = None  # (R, G) the evaluator's log P(success) of every final grasp
@@ -119,6 +118,12 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
             set_grasps=np.array([s.grasps for s in sets], dtype=np.int64).reshape(-1, k),
             set_energy=np.array([s.energy for s in sets]), summary=summary))
     return RunOutput(result, free, target, sets, summary)
+
+
+def ranking_candidates(kept: np.ndarray, rank_by: str) -> np.ndarray:
+    """Which grasps (``kept``'s shape) a ranking combines into arm sets: every one when the
+    mesh's exact checks rank them (they judge each grasp themselves), else the kept ones."""
+    return np.ones_like(kept, dtype=bool) if rank_by == "force_closure" else kept.copy()
 
 
 def evaluator_ranking(evaluator: GraspEvaluator, cloud: np.ndarray, poses: np.ndarray,
