@@ -9,7 +9,8 @@ from pathlib import Path
 from cgdf.cli.options import (add_command, defaults, progress_argument, schedule_arguments,
                               schedule_from, seed_argument)
 from cgdf.cli.train_vcgs import refuse_vcgs_options, run_arch, train_vcgs, vcgs_arguments
-from cgdf.train.config import MiningConfig, TrainConfig
+from cgdf.diffusion.schedule import STARTS
+from cgdf.train.config import MINING_NOISES, MiningConfig, TrainConfig
 from cgdf.train.distill_config import DistillConfig
 
 # (flag, config field: ``name`` of TrainConfig or ``mining.name`` of MiningConfig, help). Each
@@ -35,7 +36,12 @@ _TRAIN_OPTIONS = (
     ("--mined-guided", "mining.guided_share",
      "share of each mining round's samples drawn part-guided onto a random region"),
     ("--mine-noise-scale", "mining.noise_scale",
-     "constant noise of the mining sampler's annealed steps (sampling ramps from 0.5 to 0.2)"),
+     "noise of the mining sampler's first annealed step"),
+    ("--mine-noise", "mining.noise",
+     "the mining sampler's noise: constant, or a ramp to 0.2 as `cgdf sample`'s"),
+    ("--mine-start", "mining.start",
+     "where part-guided mining grasps start: the object's box, or their region's as `cgdf "
+     "sample`'s"),
     ("--noise-draw", "noise_draw", "diffusion times: k uniform (SE3DiF) or log σ uniform"),
     ("--score-weighting", "score_weighting", "score loss |∇E − z/σ| (SE3DiF) or |σ∇E − z|"),
     ("--seed", "seed", "random seed"),
@@ -55,7 +61,8 @@ _DISTILL_OPTIONS = (
     ("--record-every", "record_every", "sampler steps between recorded ones"),
     ("--seed", "seed", "random seed"),
 )
-_CHOICES = {"noise_draw": ("uniform_k", "log_sigma"), "score_weighting": ("none", "sigma")}
+_CHOICES = {"noise_draw": ("uniform_k", "log_sigma"), "score_weighting": ("none", "sigma"),
+            "noise": MINING_NOISES, "start": STARTS}
 
 
 def register(sub) -> None:

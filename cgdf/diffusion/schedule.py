@@ -11,6 +11,9 @@ MAX_STEP = 1.0
 about 540 × ``base_step`` (0.54 by default); beyond 1 the updates leave any object."""
 MAX_NOISE = 5.0
 """The largest noise scale a schedule takes (SE3DiF uses 0.5)."""
+STARTS = ("region", "object")
+"""Where constrained sampling draws its starting centers: in the box of the grasp's own region
+or of the whole object (the paper's sampler)."""
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ import torch
 
 from cgdf.diffusion.langevin import (START_MARGIN, StepState, initial_grasps_around,
                                      initial_grasps_in_boxes, langevin)
-from cgdf.diffusion.schedule import LangevinSchedule
+from cgdf.diffusion.schedule import STARTS, LangevinSchedule
 from cgdf.diffusion.score import tangent_gradient
 from cgdf.evaluator import GraspEvaluator
 from cgdf.evaluator.network import success_log_prob
@@ -55,7 +55,6 @@ from cgdf.sampling.reseed import (STRAY_MARGIN, Reseeding, cloud_spacing, recall
 from cgdf.sampling.job import GRADIENTS
 
 GUIDANCES = ("none", "part", "naive")
-STARTS = ("region", "object")
 
 
 @dataclass(frozen=True)

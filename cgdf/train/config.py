@@ -6,7 +6,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 
 from cgdf.config_checks import check_numbers
-from cgdf.diffusion.schedule import NOISE_DRAWS, SCORE_WEIGHTINGS
+from cgdf.diffusion.schedule import NOISE_DRAWS, SCORE_WEIGHTINGS, STARTS
+
+MINING_NOISES = ("constant", "ramp")
 
 
 @dataclass(frozen=True)
@@ -30,12 +32,21 @@ class MiningConfig:
     """Of each round's ``grasps``, this share is sampled part-guided onto one random region of
     the item's cloud (the rest unconstrained)."""
     noise_scale: float = 0.5
-    """The mining sampler's noise, constant (SE3DiF's 0.5), while sampling defaults to a ramp
-    from 0.5 to 0.2."""
+    """The mining sampler's noise at its first annealed step (SE3DiF's 0.5)."""
+    noise: str = "constant"
+    """``constant``: ``noise_scale`` at every annealed step, as every shipped recipe mined;
+    ``ramp``: falling to the sampler's default last noise (0.2), as ``cgdf sample`` does."""
+    start: str = "object"
+    """Where the part-guided mining grasps start: in the whole object's box (``object``, as every
+    shipped recipe mined) or in their region's (``region``, as ``cgdf sample`` does)."""
 
     def __post_init__(self) -> None:
-        check_numbers(self, "MiningConfig.", may_be_zero=(
+        check_numbers(self, "MiningConfig.", skip=("noise", "start"), may_be_zero=(
             "per_object", "colliding_share", "guided_share", "noise_scale"))
+        for name, choices in (("noise", MINING_NOISES), ("start", STARTS)):
+            if getattr(self, name) not in choices:
+                raise ValueError(f"MiningConfig.{name}: expected one of {choices}, got "
+                                 f"{getattr(self, name)!r}")
         for name in ("colliding_share", "guided_share"):
             if getattr(self, name) > 1:
                 raise ValueError(f"MiningConfig.{name} is a share in [0, 1], got "

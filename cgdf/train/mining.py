@@ -8,7 +8,8 @@ failures; the energy contrast then pushes those above the good grasps. The pool 
 round's failures per object, stored in the object's own frame so that any later augmentation
 rotation can be applied. A share of each round's grasps can be sampled part-guided onto a random
 region (a tenth of the cloud, as the paper's targets), so the pools also hold the failures of
-constrained sampling.
+constrained sampling; the round can start and anneal as ``cgdf sample`` does (region starts, the
+falling noise) or as every shipped recipe mined (object starts, constant noise).
 """
 
 from __future__ import annotations
@@ -90,12 +91,13 @@ class NegativeMiner:
         guidance, so the two parts of a round start from different grasps)."""
         s = self.config
         seed = self.seed * 1_000_003 + step * 4099 + index + (1 << 40 if guidance == "part" else 0)
-        # Object starts and no recall of strays, as every recipe was trained with (both are the
-        # sampler's defaults since; mining with them is untried).
-        return SamplerConfig(n_grasps=n_grasps or s.grasps, guidance=guidance, start="object",
+        noise_end = s.noise_scale if s.noise == "constant" else LangevinSchedule().noise_end
+        # Neither re-seeding (it needs an evaluator) nor the recall of strays: the pools keep
+        # the raw sampler's failures.
+        return SamplerConfig(n_grasps=n_grasps or s.grasps, guidance=guidance, start=s.start,
                              schedule=LangevinSchedule(steps=s.steps, fit_steps=s.fit_steps,
                                                        noise_start=s.noise_scale,
-                                                       noise_end=s.noise_scale),
+                                                       noise_end=noise_end),
                              seed=seed, reseed=NEVER)
 
     def fill(self, items: list[GraspItem], step: int) -> None:

@@ -20,6 +20,7 @@ from cgdf.model import GraspEnergyModel
 from cgdf.runlog.json_log import read_json_log
 from cgdf.cli import main
 from cgdf.train import MiningConfig, TrainConfig, Trainer, lr_factor, rank_device
+from cgdf.train.mining import NegativeMiner
 from tests.model.conftest import TINY
 
 QUICK = TrainConfig(steps=4, batch_objects=2, grasps_per_object=8, cloud_points=256,
@@ -388,6 +389,10 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
                     replace(MINING, mining=replace(MINING.mining, noise_scale=0.3)))
     other.close()
     assert {x[2] for x in other.miner.round_config(7, 0).schedule.phases()} == {0.3, 0.0}
+    # A ramp falls from noise_scale to the sampler's default last noise.
+    ramp = NegativeMiner(trainer.train_set, replace(miner.config, noise="ramp"), 0,
+                         "da2").round_config(7, 0).schedule
+    assert (ramp.noise_start, ramp.noise_end) == (0.5, LangevinSchedule().noise_end)
     shares = miner.mine(trainer.model, [item], step=7)
     result = sample(trainer.model, item.points.numpy(), None, miner.round_config(7, 0),
                     threshold=0.0)
@@ -422,11 +427,13 @@ def test_mined_pools_hold_failures_in_the_object_frame(tiny_data, tmp_path):
     assert all(np.abs(miner.pools[0] - b).max(axis=(1, 2)).min() < 1e-5 for b in back)
 
 
+@pytest.mark.parametrize("start", ["object", "region"])
 def test_guided_mining_pools_the_failures_of_part_guided_samples(chair_only, fitted_chair,
-                                                                  tmp_path):
+                                                                  tmp_path, start):
     """With ``guided_share = 0.5`` a round's last half is sampled part-guided onto a random tenth
-    of the cloud: re-sampling the same way and checking gives exactly the pooled failures. (The
-    fitted model, so that the guidance steers.)"""
+    of the cloud, starting in the object's box or the region's: re-sampling the same way and
+    checking gives exactly the pooled failures. (The fitted model, so that the guidance
+    steers.)"""
     import numpy as np
 
     from cgdf.data.torch_dataset import rotation_lift
@@ -435,7 +442,7 @@ def test_guided_mining_pools_the_failures_of_part_guided_samples(chair_only, fit
     from cgdf.sampling.sampler import sample
 
     trainer = Trainer(chair_only, tmp_path, TINY, replace(MINING, mining=replace(
-        MINING.mining, guided_share=0.5, steps=10, fit_steps=5)), init=fitted_chair)
+        MINING.mining, guided_share=0.5, steps=10, fit_steps=5, start=start)), init=fitted_chair)
     trainer.close()
     miner, item = trainer.miner, trainer.train_set[0]
     miner.mine(trainer.model, [item], step=5)
@@ -443,7 +450,12 @@ def test_guided_mining_pools_the_failures_of_part_guided_samples(chair_only, fit
     half = MINING.mining.grasps // 2
     guided_config = miner.round_config(5, 0, half, "part")
     region = random_regions(cloud, 1, len(cloud) // 10, np.random.default_rng(guided_config.seed))
+    assert guided_config.start == start
     guided = sample(trainer.model, cloud, region, guided_config, threshold=0.0).object_from_grasp[0]
+    other = "object" if start == "region" else "region"
+    elsewhere = sample(trainer.model, cloud, region, replace(guided_config, start=other),
+                       threshold=0.0).object_from_grasp[0]
+    assert not np.allclose(guided, elsewhere, atol=1e-3)  # the start setting is the one used
     unguided = sample(trainer.model, cloud, None, replace(guided_config, guidance="none"),
                       threshold=0.0).object_from_grasp[0]
     assert not np.allclose(guided, unguided, atol=1e-3)  # the same starts, steered elsewhere
@@ -480,12 +492,14 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
                  "--init", str(tmp_path / "base" / "model.pt"), "--negatives", "5",
                  "--mined-negatives", "3", "--mine-every", "7", "--mined-colliding", "0.5",
                  "--mined-guided", "0.25", "--random-negatives", "1",
-                 "--mine-noise-scale", "0.3"]) == 0
+                 "--mine-noise-scale", "0.3", "--mine-noise", "ramp",
+                 "--mine-start", "region"]) == 0
     cli = read_checkpoint(tmp_path / "cli" / "last.pt")
     c = TrainConfig.from_dict(cli["train_config"])
     assert (c.negatives_per_object, c.mining.per_object, c.mining.every,
             c.mining.colliding_share, c.mining.guided_share, c.random_negatives,
-            c.mining.noise_scale) == (5, 3, 7, 0.5, 0.25, 1, 0.3)
+            c.mining.noise_scale, c.mining.noise, c.mining.start) == (
+                5, 3, 7, 0.5, 0.25, 1, 0.3, "ramp", "region")
     assert cli["initialised_from"]["step"] == 2 and cli["mined"]  # step 0 mined
     capsys.readouterr()
     assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "x"),
@@ -513,6 +527,10 @@ def test_bad_mining_configs_are_rejected():
         MiningConfig(per_object=4, guided_share=-0.5)
     with pytest.raises(ValueError, match="noise_scale must be >= 0"):
         MiningConfig(per_object=4, noise_scale=float("nan"))
+    with pytest.raises(ValueError, match="noise: expected one of"):
+        MiningConfig(per_object=4, noise="falling")
+    with pytest.raises(ValueError, match="start: expected one of"):
+        MiningConfig(per_object=4, start="cloud")
     for name in ("colliding_share", "guided_share"):
         with pytest.raises(ValueError, match=f"{name} needs per_object > 0"):
             MiningConfig(**{name: 0.5})
@@ -527,6 +545,8 @@ def test_checkpoints_with_flat_mining_fields_still_read():
     assert c.steps == 9 and c.mining == MiningConfig(per_object=4, every=2, grasps=6, steps=3,
                                                      fit_steps=2, colliding_share=0.75,
                                                      guided_share=0.25, noise_scale=0.3)
+    # They mined as every recipe before the two settings existed: constant noise, object starts.
+    assert (c.mining.noise, c.mining.start) == ("constant", "object")
     assert TrainConfig.from_dict(c.to_dict()) == c
 
 
