@@ -77,8 +77,7 @@ def register(sub) -> None:
                        help="guide the constrained runs' fit steps by the evaluator (0: off)")
     table.add_argument("--gradient", default=d["gradient"], choices=GRADIENTS,
                        help="how the sampler differentiates the energy: by hand in blocks "
-                            "(direct) or by autograd, the reference the tables before it were "
-                            "sampled with (their cached results resume under autograd only)")
+                            "(direct) or by autograd (the reference)")
     start_argument(table)
     schedule_arguments(table)
     reseed_arguments(table)

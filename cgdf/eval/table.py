@@ -17,7 +17,8 @@ A VCGS checkpoint among the models gets the constrained rows and the pipeline ro
 sampler draws four times the grasps per region and its own evaluator (trained the VCGS way, with
 the region bit; ``vcgs_evaluator``) keeps the best and ranks them.
 Per-object results are written as JSON as they finish, so an interrupted table resumes where it
-stopped. Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
+stopped (results of other settings or of another ``RESULTS_VERSION`` are computed again).
+Means over objects go to ``table.md`` and ``table.json``, per-object distributions to
 ``distributions.png``.
 """
 
@@ -104,7 +105,7 @@ class TableConfig:
     """Arm sets per object the pipeline rows score."""
     gradient: str = "direct"
     """How the sampler differentiates the energy (:attr:`cgdf.sampling.sampler.SamplerConfig.
-    gradient`); tables cached before the choice existed were sampled with ``autograd``."""
+    gradient`)."""
 
     @property
     def reseeding(self) -> Reseeding:
@@ -228,14 +229,18 @@ def graspable(result: dict) -> bool:
     return bool(arms) and all(a > 0 for a in arms)
 
 
+RESULTS_VERSION = 2
+"""Keys cached per-object results beside the settings. Bump it with any change that alters what
+an object's result holds under the same settings; results cached under another version (or none)
+are computed again, so a resumed table never mixes two versions of the code's numbers.
+2: exact-check arm sets from every grasp, touching ones next."""
+
+
 def _settings_key(config: TableConfig, plan: Reseeding) -> dict:
     """The settings that key cached results, with the re-seeding ``plan`` (resolved)."""
     settings = {k: v for k, v in asdict(config).items() if k != "workers"}
     settings["reseed"] = plan.key()
-    if settings["reseed"] is None:  # results from before re-seeding existed stay valid
-        del settings["reseed"]
-    if config.gradient == "autograd":  # results from before the choice were sampled so
-        del settings["gradient"]
+    settings["results_version"] = RESULTS_VERSION
     return settings
 
 
@@ -370,8 +375,8 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
              for label in loaded for s in splits for i, name in enumerate(names[s])]
     per_object: dict[tuple[str, str], list[dict]] = {
         (label, s): [] for label in loaded for s in splits}
-    # Results do not depend on the number of worker processes; the settings, the model (its
-    # bytes and δ) and the object's file all invalidate them.
+    # Results do not depend on the number of worker processes; the settings, RESULTS_VERSION,
+    # the model (its bytes and δ), the evaluator and the object's file all invalidate them.
     settings = _settings_key(config, config.reseeding)
     # VCGS draws in one step: no re-seeding or recall touches its runs, so none keys its results.
     vcgs_settings = _settings_key(config, replace(config.reseed, at=(), strays=()))
@@ -385,7 +390,7 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
                                    "model": digest, "threshold": threshold,
                                    "object": identity, "evaluator": judge_hash},
                                   sort_keys=True, default=str)
-        result = _cached(cache, settings_key, config.regions)
+        result = _cached(cache, settings_key)
         if result is None:
             if threshold is None:  # VCGS
                 result = vcgs_object_metrics(model, source, config, config.seed + i, judge)
@@ -394,9 +399,6 @@ def run_table(models: list[str | os.PathLike], data: str | os.PathLike, out: str
                                         evaluator=judge)
             cache.parent.mkdir(parents=True, exist_ok=True)
             write_json(cache, {"settings": settings_key, "result": result})
-        elif "dataset_arms" not in result:  # cached before it was counted: count it now
-            f, _, cloud, regions = _object(source, config, config.seed + i)
-            result["dataset_arms"] = dataset_arms_on_regions(f, cloud, regions)
         per_object[(label, split)].append(result)
     table = Table({label: m.config.arch for label, (m, *_) in loaded.items()}, list(splits),
                   per_object)
@@ -425,10 +427,8 @@ def _load_model(path: str | os.PathLike, vcgs_evaluator) -> tuple:
     return model, float(threshold)
 
 
-def _cached(path: Path, settings_key: str, arms: int) -> dict | None:
-    """A finished object's result, if it was computed with the same settings and its GSR lifted
-    ``arms``-arm sets (results from before GSR lifted K arms have no ``gsr_arms``: they lifted
-    two)."""
+def _cached(path: Path, settings_key: str) -> dict | None:
+    """A finished object's result, if it was computed under the same settings key."""
     if not path.is_file():
         return None
     try:
@@ -438,11 +438,7 @@ def _cached(path: Path, settings_key: str, arms: int) -> dict | None:
     if not isinstance(doc, dict) or doc.get("settings") != settings_key:
         return None
     result = doc.get("result")
-    if not isinstance(result, dict) or any(
-            result[s].get("gsr_arms", 2) != arms for s in ("unconstrained", "constrained")
-            if s in result):
-        return None
-    return result
+    return result if isinstance(result, dict) else None
 
 
 def plot_distributions(table: Table, path: Path) -> None:

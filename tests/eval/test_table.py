@@ -8,7 +8,8 @@ from dataclasses import replace
 import pytest
 
 from cgdf.diffusion.schedule import LangevinSchedule
-from cgdf.eval.table import TableConfig, aggregate, dataset_arms_on_regions, run_table
+from cgdf.eval.table import (RESULTS_VERSION, TableConfig, aggregate, dataset_arms_on_regions,
+                             run_table)
 from cgdf.sampling.reseed import Reseeding
 
 QUICK = TableConfig(n_grasps=4, schedule=LangevinSchedule(steps=2, fit_steps=1), workers=1)
@@ -25,14 +26,23 @@ def test_the_table_runs_and_resumes_by_object(fitted_chair, chair_only, tmp_path
     cache = out / "objects" / "model" / "test" / "chair_000000.json"
     doc = json.loads(cache.read_text())
     doc["result"]["constrained"]["tg"] = 0.123  # a value the sampler cannot produce with 8 grasps
-    counted = doc["result"].pop("dataset_arms")  # as cached before the count existed
     cache.write_text(json.dumps(doc))
     again = run_table([fitted_chair], chair_only, out, splits=("test",), config=QUICK,
                       progress=False)
     assert again.means()[("model", "test")]["constrained/tg"] == 0.123  # resumed, not rerun
-    assert again.per_object[("model", "test")][0]["dataset_arms"] == counted  # counted on reading
     md = (out / "table.md").read_text()
     assert "| 12.3 |" in md and "91.86" in md  # ours beside the paper's TG
+    # A result cached by another version of the code (here: before the version keyed them) is
+    # computed again, not mixed into the table.
+    key = json.loads(doc["settings"])
+    assert key["results_version"] == RESULTS_VERSION
+    del key["results_version"]
+    cache.write_text(json.dumps({**doc, "settings": json.dumps(key, sort_keys=True)}))
+    rerun = run_table([fitted_chair], chair_only, out, splits=("test",), config=QUICK,
+                      progress=False)
+    assert rerun.means()[("model", "test")]["constrained/tg"] == result["constrained"]["tg"]
+    assert json.loads(cache.read_text())["settings"] == doc["settings"]  # rewritten, this version
+    cache.write_text(json.dumps(doc))  # the 0.123 again, under this version
     other = run_table([fitted_chair], chair_only, out, splits=("test",),
                       config=replace(QUICK, seed=1), progress=False)
     assert other.means()[("model", "test")]["constrained/tg"] != 0.123  # new settings: rerun
@@ -46,8 +56,7 @@ def test_the_table_runs_and_resumes_by_object(fitted_chair, chair_only, tmp_path
     assert json.loads(json.loads(cache.read_text())["settings"])["gradient"] == "direct"
     run_table([fitted_chair], chair_only, out, splits=("test",),
               config=replace(QUICK, gradient="autograd"), progress=False)
-    # Sampled by autograd, a result keys as those cached before the choice existed did.
-    assert "gradient" not in json.loads(json.loads(cache.read_text())["settings"])
+    assert json.loads(json.loads(cache.read_text())["settings"])["gradient"] == "autograd"
 
 
 def test_aggregate_averages_objects_and_counts_missing_surfaces():
@@ -116,14 +125,14 @@ def test_objects_whose_mesh_fails_the_sign_audit_are_left_out_of_the_means():
     assert means["unconstrained/fc"] == pytest.approx(0.3)
 
 
-def test_a_cached_result_is_reused_only_if_its_lift_had_as_many_arms(tmp_path):
+def test_a_cached_result_is_reused_only_under_the_same_key(tmp_path):
     from cgdf.eval.table import _cached
 
     path = tmp_path / "object.json"
-    lifted = {"constrained": {"gsr_arms": 3}, "unconstrained": {"gsr_arms": 3}}
-    before = {"constrained": {"gsr": 0.5}, "unconstrained": {"gsr": 0.5}}  # lifted two arms
-    path.write_text(json.dumps({"settings": "key", "result": lifted}))
-    assert _cached(path, "key", 3) == lifted
-    assert _cached(path, "key", 2) is None and _cached(path, "other key", 3) is None
-    path.write_text(json.dumps({"settings": "key", "result": before}))
-    assert _cached(path, "key", 2) == before and _cached(path, "key", 3) is None
+    result = {"constrained": {"gsr": 0.5}}
+    assert _cached(path, "key") is None  # nothing cached yet
+    path.write_text(json.dumps({"settings": "key", "result": result}))
+    assert _cached(path, "key") == result and _cached(path, "other key") is None
+    for garbled in ("{not json", json.dumps([1]), json.dumps({"settings": "key", "result": [1]})):
+        path.write_text(garbled)
+        assert _cached(path, "key") is None  # recomputed, not read
