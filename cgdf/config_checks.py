@@ -23,6 +23,15 @@ def check_numbers(settings, prefix: str, *, skip: tuple[str, ...] = (),
                              f"got {value}")
 
 
+def check_choices(settings, prefix: str, choices: dict[str, tuple[str, ...]]) -> None:
+    """Raises ``ValueError("{prefix}{name}: expected one of …")`` for the first field of
+    ``settings`` named in ``choices`` whose value is not among its allowed ones."""
+    for name, allowed in choices.items():
+        value = getattr(settings, name)
+        if value not in allowed:
+            raise ValueError(f"{prefix}{name}: expected one of {allowed}, got {value!r}")
+
+
 def check_counts(settings, prefix: str, names: tuple[str, ...]) -> None:
     """Raises ``ValueError("{prefix}{name} must be >= 1, got …")`` for the first of ``names``
     whose value in ``settings`` is below 1."""

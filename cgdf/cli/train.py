@@ -9,8 +9,7 @@ from pathlib import Path
 from cgdf.cli.options import (add_command, defaults, progress_argument, schedule_arguments,
                               schedule_from, seed_argument)
 from cgdf.cli.train_vcgs import refuse_vcgs_options, run_arch, train_vcgs, vcgs_arguments
-from cgdf.diffusion.schedule import STARTS
-from cgdf.train.config import MINING_NOISES, MiningConfig, TrainConfig
+from cgdf.train.config import MINING_CHOICES, TRAIN_CHOICES, MiningConfig, TrainConfig
 from cgdf.train.distill_config import DistillConfig
 
 # (flag, config field: ``name`` of TrainConfig or ``mining.name`` of MiningConfig, help). Each
@@ -61,8 +60,7 @@ _DISTILL_OPTIONS = (
     ("--record-every", "record_every", "sampler steps between recorded ones"),
     ("--seed", "seed", "random seed"),
 )
-_CHOICES = {"noise_draw": ("uniform_k", "log_sigma"), "score_weighting": ("none", "sigma"),
-            "noise": MINING_NOISES, "start": STARTS}
+_CHOICES = {**TRAIN_CHOICES, **MINING_CHOICES}  # by field name: the two share none
 
 
 def register(sub) -> None:

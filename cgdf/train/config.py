@@ -5,10 +5,14 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
 
-from cgdf.config_checks import check_numbers
+from cgdf.config_checks import check_choices, check_numbers
 from cgdf.diffusion.schedule import NOISE_DRAWS, SCORE_WEIGHTINGS, STARTS
 
 MINING_NOISES = ("constant", "ramp")
+MINING_CHOICES = {"noise": MINING_NOISES, "start": STARTS}
+"""The fields of :class:`MiningConfig` that name one of a few choices, with them."""
+TRAIN_CHOICES = {"noise_draw": NOISE_DRAWS, "score_weighting": SCORE_WEIGHTINGS}
+"""The fields of :class:`TrainConfig` that name one of a few choices, with them."""
 
 
 @dataclass(frozen=True)
@@ -41,12 +45,9 @@ class MiningConfig:
     shipped recipe mined) or in their region's (``region``, as ``cgdf sample`` does)."""
 
     def __post_init__(self) -> None:
-        check_numbers(self, "MiningConfig.", skip=("noise", "start"), may_be_zero=(
+        check_numbers(self, "MiningConfig.", skip=tuple(MINING_CHOICES), may_be_zero=(
             "per_object", "colliding_share", "guided_share", "noise_scale"))
-        for name, choices in (("noise", MINING_NOISES), ("start", STARTS)):
-            if getattr(self, name) not in choices:
-                raise ValueError(f"MiningConfig.{name}: expected one of {choices}, got "
-                                 f"{getattr(self, name)!r}")
+        check_choices(self, "MiningConfig.", MINING_CHOICES)
         for name in ("colliding_share", "guided_share"):
             if getattr(self, name) > 1:
                 raise ValueError(f"MiningConfig.{name} is a share in [0, 1], got "
@@ -97,11 +98,8 @@ class TrainConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, allowed in (("noise_draw", NOISE_DRAWS), ("score_weighting", SCORE_WEIGHTINGS)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"TrainConfig.{name}: expected one of {allowed}, "
-                                 f"got {getattr(self, name)!r}")
-        check_numbers(self, "TrainConfig.", skip=("noise_draw", "score_weighting", "mining"),
+        check_choices(self, "TrainConfig.", TRAIN_CHOICES)
+        check_numbers(self, "TrainConfig.", skip=(*TRAIN_CHOICES, "mining"),
                       may_be_zero=("weight_decay", "max_minutes", "seed", "warmup_steps",
                                    "negatives_per_object", "negative_weight",
                                    "random_negatives"))
