@@ -76,6 +76,7 @@ def test_with_a_mesh_grasps_that_touch_come_before_those_that_collide(slab_regio
 
 
 def test_ranking_by_force_closure_takes_grasps_the_threshold_did_not_keep(slab_regions):
+    from cgdf.eval.table import TableConfig, pipeline_metrics
     from cgdf.sampling.run import conclude
     from cgdf.sampling.sampler import SampleResult
 
@@ -89,8 +90,6 @@ def test_ranking_by_force_closure_takes_grasps_the_threshold_did_not_keep(slab_r
                          rank_by="force_closure")
     assert by_checks.sets and by_checks.sets[0].fc_closed
     assert all(g < 6 for g in by_checks.sets[0].grasps)
-    from cgdf.eval.table import TableConfig, pipeline_metrics
-
     rows = pipeline_metrics(result, cloud, regions, mesh, "da2", None, TableConfig())
     assert rows["pipeline_energy"] == {"fc_cone": 0.0, "sets": 0}  # the table's rows agree
     assert rows["pipeline_exact"]["sets"] > 0 and rows["pipeline_exact"]["fc_cone"] > 0
