@@ -71,7 +71,8 @@ def register(sub) -> None:
                        help="run directory: model.pt and last.pt are rewritten at every "
                             "checkpoint, so a run is done when the command exits (its last "
                             "line names model.pt's step), not when model.pt appears")
-    model = train.add_argument_group("model (not with --init, which takes the checkpoint's)")
+    model = train.add_argument_group("model (with --init only --plane-resolution: the rest is "
+                                     "the checkpoint's)")
     # No default here, so that an explicit choice can be told from none.
     model.add_argument("--arch", default=argparse.SUPPRESS, choices=("cgdf", "se3diff", "vcgs"),
                        help="tri-plane features (cgdf, the default), one global latent "
@@ -82,6 +83,9 @@ def register(sub) -> None:
                             "for a GPU)")
     model.add_argument("--energy-scaling", default=argparse.SUPPRESS, choices=("none", "sigma"),
                        help="raw energy (none, the default, SE3DiF) or divided by σ(k)")
+    model.add_argument("--plane-resolution", type=int, default=argparse.SUPPRESS, metavar="R",
+                       help="tri-plane cells per side (small and paper: 32); also with --init, "
+                            "whose weights do not depend on it (convolutions over the planes)")
     train.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     train.add_argument("--overwrite", action="store_true",
                        help="start afresh in an OUT that holds a run (its files are replaced)")
@@ -156,7 +160,8 @@ def _train(args: argparse.Namespace) -> int:
         model_config = replace(model_config, energy_scaling=args.energy_scaling)
     trainer = Trainer(args.data, args.out, model_config, config,
                       device=args.device, resume=args.resume, init=args.init, rerun=args.rerun,
-                      overwrite=args.overwrite)
+                      overwrite=args.overwrite,
+                      plane_resolution=getattr(args, "plane_resolution", None))
     result = trainer.run(progress=not args.no_progress)
     print(json.dumps(result))
     print(f"{args.out}/model.pt: step {result['step']}; next: "

@@ -92,7 +92,8 @@ def vcgs_train_config(args: argparse.Namespace) -> VcgsTrainConfig:
 def train_vcgs(args: argparse.Namespace, options) -> int:
     """Trains the VCGS sampler into ``--out``; ``options`` are the energy models' training
     options (``(flag, dest, help)``), refused where changed."""
-    refused = [f"--{n.replace('_', '-')}" for n in ("energy_scaling",) if n in args]
+    refused = [f"--{n.replace('_', '-')}" for n in ("energy_scaling", "plane_resolution")
+               if n in args]
     refused += [flag for flag, given in (("--init", args.init), ("--rerun", args.rerun)) if given]
     refused += _energy_only_options(args, options)
     if refused:

@@ -75,6 +75,11 @@ class ModelConfig:
                              f"got {self.n_closing_points}")
         check_numbers(self, "ModelConfig.",
                       skip=("arch", "gripper", "energy_scaling", "n_closing_points"))
+        halvings = 2 ** (self.unet_depth - 1)
+        if self.arch == "cgdf" and self.plane_resolution % halvings:
+            raise ValueError(f"ModelConfig.plane_resolution must be a multiple of {halvings} (the "
+                             f"U-Net halves it {self.unet_depth - 1} times), "
+                             f"got {self.plane_resolution}")
 
     @property
     def n_points(self) -> int:

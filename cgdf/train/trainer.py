@@ -14,6 +14,7 @@ import json
 import math
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -138,6 +139,18 @@ class _Distributed:
                 torch.distributed.broadcast(t, 0)
 
 
+def _at_plane_resolution(config: ModelConfig, resolution: int, resume: bool) -> ModelConfig:
+    """``config`` with ``resolution`` tri-plane cells per side. The tri-plane weights are
+    convolutions over the planes and per-point layers, so a checkpoint's weights load at any
+    resolution; a resumed run keeps the one it was started with."""
+    if config.arch != "cgdf":
+        raise ValueError(f"plane resolution: a {config.arch} model has no tri-planes")
+    if resume and resolution != config.plane_resolution:
+        raise ValueError(f"plane resolution: the run being resumed has "
+                         f"{config.plane_resolution} cells per side, not {resolution}")
+    return replace(config, plane_resolution=resolution)
+
+
 def _refuse_earlier_run(out: Path) -> None:
     """A new run into a directory that holds one would replace its checkpoints and log."""
     found = [n for n in ("model.pt", "last.pt", "train.mcap") if (out / n).exists()]
@@ -152,7 +165,7 @@ class Trainer:
     def __init__(self, data: str | os.PathLike, out: str | os.PathLike, model_config: ModelConfig,
                  config: TrainConfig, *, device: str = "cpu", resume: bool = False,
                  init: str | os.PathLike | None = None, rerun: str | None = None,
-                 overwrite: bool = False) -> None:
+                 overwrite: bool = False, plane_resolution: int | None = None) -> None:
         self.out = Path(out)
         if not resume and not overwrite:
             _refuse_earlier_run(self.out)
@@ -178,6 +191,8 @@ class Trainer:
             model_config = ModelConfig.from_dict(payload["model_config"])
             config = TrainConfig.from_dict({**payload["train_config"], "steps": config.steps,
                                             "max_minutes": config.max_minutes})
+        if plane_resolution is not None:
+            model_config = _at_plane_resolution(model_config, plane_resolution, resume)
         if config.batch_objects % self.dist.world:
             raise ValueError(f"batch_objects ({config.batch_objects}) must be a multiple of the "
                              f"number of processes ({self.dist.world})")

@@ -512,6 +512,37 @@ def test_init_starts_from_a_checkpoints_weights(tiny_data, tmp_path, capsys):
     assert "not a readable checkpoint" in capsys.readouterr().err
 
 
+def test_init_at_another_plane_resolution_reads_the_same_weights(tiny_data, tmp_path, capsys):
+    base = tmp_path / "base" / "model.pt"
+    Trainer(tiny_data, base.parent, TINY, replace(QUICK, steps=1)).run(progress=False)
+    finer = Trainer(tiny_data, tmp_path / "finer", TINY, replace(QUICK, steps=1), init=base,
+                    plane_resolution=32)
+    assert finer.model.config == replace(TINY, plane_resolution=32)
+    start = _state(base)
+    assert all(torch.equal(start[k], v) for k, v in finer.model.state_dict().items())
+    cloud = torch.rand(1, 200, 3) - 0.5
+    with torch.no_grad():
+        assert finer.model.encode(cloud).features.shape[-2:] == (32, 32)
+    finer.run(progress=False)
+    assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "cli"), "--steps", "1",
+                 "--batch-objects", "2", "--grasps-per-object", "4", "--no-progress",
+                 "--init", str(base), "--plane-resolution", "24"]) == 0
+    model, meta = load_model(tmp_path / "cli" / "model.pt")
+    assert model.config.plane_resolution == 24 and meta["initialised_from"]["path"] == str(base)
+    with pytest.raises(ValueError, match="the run being resumed has 24 cells per side, not 32"):
+        Trainer(tiny_data, tmp_path / "cli", TINY, replace(QUICK, steps=2), resume=True,
+                plane_resolution=32)
+    with pytest.raises(ValueError, match="a se3diff model has no tri-planes"):
+        Trainer(tiny_data, tmp_path / "g", replace(TINY, arch="se3diff"), QUICK,
+                plane_resolution=32)
+    with pytest.raises(ValueError, match="plane_resolution must be a multiple of 2"):
+        Trainer(tiny_data, tmp_path / "odd", TINY, QUICK, init=base, plane_resolution=25)
+    capsys.readouterr()
+    assert main(["train", "--data", str(tiny_data), "--out", str(tmp_path / "odd"),
+                 "--plane-resolution", "30", "--config", "paper"]) == 2
+    assert "plane_resolution must be a multiple of 16" in capsys.readouterr().err
+
+
 def test_bad_mining_configs_are_rejected():
     with pytest.raises(ValueError, match="cannot exceed negatives_per_object"):
         TrainConfig(negatives_per_object=4, mining=MiningConfig(per_object=5))

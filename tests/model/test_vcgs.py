@@ -176,6 +176,8 @@ def test_train_command_trains_vcgs_and_refuses_other_options(chair_only, chair_r
     assert read_checkpoint(tmp_path / "run" / "model.pt")["step"] == 3
     assert main([*argv, "--sdf-weight", "2", "--overwrite"]) == 2
     assert "--sdf-weight does not apply to --arch vcgs" in capsys.readouterr().err
+    assert main([*argv, "--plane-resolution", "64", "--overwrite"]) == 2
+    assert "--plane-resolution does not apply to --arch vcgs" in capsys.readouterr().err
     assert main(["train", "--data", str(chair_only), "--out", str(tmp_path / "e"), "--beta",
                  "1"]) == 2
     assert "--beta applies to --arch vcgs only" in capsys.readouterr().err
