@@ -26,8 +26,8 @@ from cgdf.model import (GraspEnergyModel, ModelConfig, center_rotation_to_pose,
                         pose_to_center_rotation)
 from cgdf.model.checkpoint import data_fingerprint, load_model, read_checkpoint, save_checkpoint
 from cgdf.model.noise import K_MIN
-from cgdf.progress import ProgressBar
 from cgdf.train.config import TrainConfig
+from cgdf.train.loop import StepLoop
 from cgdf.train.mining import NegativeMiner
 
 
@@ -159,8 +159,10 @@ def _refuse_earlier_run(out: Path) -> None:
                          f"continue it, --overwrite to replace it, or choose another --out")
 
 
-class Trainer:
+class Trainer(StepLoop):
     """Owns the model, optimiser, schedule, data and logs of one run directory."""
+
+    status_keys = ("score", "sdf", "val_score", "val_sdf")
 
     def __init__(self, data: str | os.PathLike, out: str | os.PathLike, model_config: ModelConfig,
                  config: TrainConfig, *, device: str = "cpu", resume: bool = False,
@@ -325,52 +327,16 @@ class Trainer:
             count += 1
         return {f"val_{k}": v / count for k, v in totals.items()}
 
-    # --- the loop ---------------------------------------------------------------------
+    # --- hooks of the step loop (StepLoop.run) ----------------------------------------
 
-    def run(self, progress: bool = True, until: int | None = None) -> dict:
-        """Trains to ``config.steps`` (or stops after step ``until``, as an interruption would),
-        checkpointing on the way and at the end."""
-        start = time.perf_counter()
-        limit = self.config.max_minutes * 60
-        stop = self.config.steps if until is None else min(until, self.config.steps)
-        bar = ProgressBar("training", self.config.steps, completed=self.step,
-                          enabled=progress and self.dist.rank == 0)
-        last: dict[str, float] = {}
-        stopped_by_time = False
-        try:
-            with bar:
-                while self.step < stop:
-                    last = self._one_step()
-                    bar.update(completed=self.step, status=_loss_text(last))
-                    # Each rank reads its own clock; they must agree to stop, or one would go
-                    # on alone into the next step's all-reduce (and fail or wait there).
-                    if limit and self.dist.any(time.perf_counter() - start > limit):
-                        stopped_by_time = True
-                        break
-        except BaseException:
-            self.close()  # the log keeps every finished step; the last checkpoint stands
-            raise
-        finished = self.step >= self.config.steps or stopped_by_time
-        if finished:
-            self.threshold = calibrate_threshold(self.model, self.val_set or self.train_set)
-        self.save()
-        if finished:
-            self.close()
-        return {"step": self.step, "minutes": (time.perf_counter() - start) / 60, **last}
+    def _finish(self) -> None:
+        self.threshold = calibrate_threshold(self.model, self.val_set or self.train_set)
 
-    def _one_step(self) -> dict[str, float]:
-        """A training step, with its logs, validation and checkpoint when due."""
-        last = self.train_step()
-        self._log("/train", last)
-        if self.step % self.config.val_every == 0 or self.step == self.config.steps:
-            val = self.validate()
-            if val:
-                self._log("/val", val)
-                self.history.append({"step": self.step, **val})
-            last.update(val)
-        if self.step % self.config.checkpoint_every == 0:
-            self.save()
-        return last
+    def _agree(self, flag: bool) -> bool:
+        return self.dist.any(flag)
+
+    def _shows_progress(self) -> bool:
+        return self.dist.rank == 0
 
     def close(self) -> None:
         """Finishes the loss logs (``run`` does this when training ends)."""
@@ -440,11 +406,6 @@ def _maybe_dataset(data, split: str, config: TrainConfig) -> GraspDataset | None
         return GraspDataset(data, split, config=item_config(config), seed=config.seed + 1)
     except ValueError:
         return None  # an empty split
-
-
-def _loss_text(losses: dict[str, float]) -> str:
-    return " ".join(f"{k} {v:.4f}" for k, v in losses.items()
-                    if k in ("score", "sdf", "val_score", "val_sdf"))
 
 
 class _RerunLosses:

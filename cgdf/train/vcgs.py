@@ -20,7 +20,7 @@ import torch
 from cgdf.model.checkpoint import (CheckpointError, checkpoint_arch, data_fingerprint,
                                    read_checkpoint, save_checkpoint)
 from cgdf.model.vcgs import ARCH, VcgsConfig, VcgsModel
-from cgdf.progress import ProgressBar
+from cgdf.train.loop import StepLoop
 from cgdf.train.trainer import NonFiniteTraining, _refuse_earlier_run, lr_factor
 from cgdf.train.vcgs_config import VcgsTrainConfig
 from cgdf.train.vcgs_data import EmptySplit, RegionBatch, RegionDataset
@@ -66,8 +66,11 @@ def vcgs_losses(model: VcgsModel, batch: RegionBatch, generator: torch.Generator
     return {"reconstruction": reconstruction, "kl": kl, "total": reconstruction + beta * kl}
 
 
-class VcgsTrainer:
+class VcgsTrainer(StepLoop):
     """Owns the model, optimiser, schedule, data and logs of one VCGS run directory."""
+
+    progress_label = "training vcgs"
+    status_keys = ("reconstruction", "kl", "val_reconstruction", "val_kl")
 
     def __init__(self, data: str | os.PathLike, out: str | os.PathLike,
                  model_config: VcgsConfig, config: VcgsTrainConfig, *,
@@ -150,49 +153,12 @@ class VcgsTrainer:
                 totals[k] = totals.get(k, 0.0) + v.item()
         return {f"val_{k}": v / self.config.val_batches for k, v in totals.items()}
 
-    def run(self, progress: bool = True, until: int | None = None) -> dict:
-        """Trains to ``config.steps`` (or stops after step ``until``, as an interruption would),
-        checkpointing on the way and at the end."""
-        start = time.perf_counter()
-        limit = self.config.max_minutes * 60
-        stop = self.config.steps if until is None else min(until, self.config.steps)
-        last: dict[str, float] = {}
-        stopped_by_time = False
-        try:
-            with ProgressBar("training vcgs", self.config.steps, completed=self.step,
-                             enabled=progress) as bar:
-                while self.step < stop:
-                    last = self._one_step()
-                    bar.update(completed=self.step, status=" ".join(
-                        f"{k} {v:.4f}" for k, v in last.items()
-                        if k in ("reconstruction", "kl", "val_reconstruction", "val_kl")))
-                    if limit and time.perf_counter() - start > limit:
-                        stopped_by_time = True
-                        break
-        except BaseException:
-            self.close()  # the log keeps every finished step; the last checkpoint stands
-            raise
-        self.save()
-        if self.step >= self.config.steps or stopped_by_time:
-            self.close()
-        return {"step": self.step, "minutes": (time.perf_counter() - start) / 60, **last}
-
-    def _one_step(self) -> dict[str, float]:
-        last = self.train_step()
-        self.log.log("/train", self.step, last)
-        if self.step % self.config.val_every == 0 or self.step == self.config.steps:
-            val = self.validate()
-            if val:
-                self.log.log("/val", self.step, val)
-                self.history.append({"step": self.step, **val})
-            last.update(val)
-        if self.step % self.config.checkpoint_every == 0:
-            self.save()
-        return last
-
     def close(self) -> None:
         """Finishes the loss log (``run`` does this when training ends)."""
         self.log.close()
+
+    def _log(self, topic: str, record: dict) -> None:
+        self.log.log(topic, self.step, record)
 
     def save(self) -> None:
         """``last.pt`` (everything to resume) and ``model.pt`` (weights, configs, data)."""
