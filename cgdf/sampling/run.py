@@ -83,10 +83,12 @@ def start_run(sink, metadata: dict, cloud: np.ndarray, regions: list[np.ndarray]
 def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
              names: list[str], gripper: str, *, sink=None, mesh: kin.Mesh | None = None,
              reject_collisions: bool = False, max_sets: int = 10, rank_by: str = "energy",
-             evaluator: GraspEvaluator | None = None, kept_rule: str | None = None) -> RunOutput:
+             evaluator: GraspEvaluator | None = None, kept_rule: str | None = None,
+             log_p: np.ndarray | None = None) -> RunOutput:
     """What follows the sampling, whichever sampler it was: collisions on the mesh, TG, the
     ranked arm sets, the summary (``kept_rule``: what "kept" means when not ``e < δ``), and the
-    run's end handed to ``sink``."""
+    run's end handed to ``sink``. ``log_p (R, G)``: ``evaluator``'s log P(success) of every
+    final grasp, where the sampler has it already (otherwise it is computed here)."""
     free = None
     if mesh is not None:
         flat = result.object_from_grasp.reshape(-1, 4, 4)
@@ -98,8 +100,7 @@ def conclude(result: SampleResult, cloud: np.ndarray, regions: list[np.ndarray],
     usable = ranking_candidates(result.kept, rank_by)
     if reject_collisions:
         usable &= free
-    log_p = None  # (R, G) the evaluator's log P(success) of every final grasp
-    if evaluator is not None and regions:
+    if log_p is None and evaluator is not None and regions:
         log_p = regions_log_success(evaluator, cloud, result.object_from_grasp, regions)
     sets = assemble(result.object_from_grasp, result.e_full, usable, gripper=gripper,
                     max_sets=max_sets, mesh=mesh if rank_by == "force_closure" else None,

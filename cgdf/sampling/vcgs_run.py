@@ -71,4 +71,5 @@ def run_vcgs(model: VcgsModel, cloud: np.ndarray, regions: list[np.ndarray], *,
                              grad_norm=np.zeros(shape)))
     return conclude(result, cloud, regions, names, gripper, sink=sink, mesh=mesh,
                     reject_collisions=reject_collisions, max_sets=max_sets, rank_by=rank_by,
-                    evaluator=evaluator, kept_rule="the evaluator's P(success) >= 0.5")
+                    evaluator=evaluator, kept_rule="the evaluator's P(success) >= 0.5",
+                    log_p=-result.e_full)

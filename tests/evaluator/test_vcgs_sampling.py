@@ -31,7 +31,8 @@ def vcgs_chair(chair_only, chair_regions, tmp_path_factory):  # noqa: F811
     return out / "model.pt"
 
 
-def test_the_evaluator_keeps_the_best_of_the_draws(vcgs_chair, slab_evaluator, chair_only):
+def test_the_evaluator_keeps_the_best_of_the_draws(vcgs_chair, slab_evaluator, chair_only,
+                                                  monkeypatch):
     from cgdf.sampling.inputs import load_input
 
     model, _ = load_vcgs(vcgs_chair)
@@ -46,6 +47,18 @@ def test_the_evaluator_keeps_the_best_of_the_draws(vcgs_chair, slab_evaluator, c
     score = -grasp_log_success(evaluator, inp.cloud, best.result.object_from_grasp)
     assert np.allclose(score, best.result.e_full, atol=1e-5)
     assert np.array_equal(best.result.kept, best.result.e_full < KEEP_THRESHOLD)
+    # The summary reads the scores the keeping computed; conclude does not score them again.
+    import cgdf.sampling.run as run_module
+
+    def scored_again(*args, **kwargs):
+        raise AssertionError("the kept draws were scored a second time")
+
+    monkeypatch.setattr(run_module, "regions_log_success", scored_again)
+    ranked = run_vcgs(model, inp.cloud, regions, n_grasps=8, evaluator=evaluator, draws=6,
+                      rank_by="evaluator")
+    assert np.array_equal(ranked.result.e_full, best.result.e_full)
+    assert ranked.summary.best_success_per_region == pytest.approx(
+        {f"region_{i}": float(np.exp(-row.min())) for i, row in enumerate(score)})
     with pytest.raises(ValueError, match="no unconstrained mode"):
         run_vcgs(model, inp.cloud, [], n_grasps=8, evaluator=evaluator)
 
