@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from cgdf.data.make import split_names
-from cgdf.eval.table import TableConfig, _object
+from cgdf.eval.table import TableConfig, table_object
 from cgdf.model.checkpoint import load_model
 from cgdf.objects.surface import sample_surface
 
@@ -48,7 +48,7 @@ def main() -> None:
     names = split_names(args.data, args.split)
     for i, name in enumerate(names):
         # The cloud `cgdf eval table --seed 0` draws for the split's object i.
-        f, mesh, cloud, _ = _object(f"{args.data}/grasps/{name}.h5", config, i)
+        f, mesh, cloud, _ = table_object(f"{args.data}/grasps/{name}.h5", config, i)
         rng = np.random.default_rng(100 + i)
         surface, _ = sample_surface(f.mesh.vertices, f.mesh.faces, args.points, rng)
         points = surface + rng.normal(size=surface.shape) * 0.003

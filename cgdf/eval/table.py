@@ -113,8 +113,9 @@ class TableConfig:
         return self.reseed.for_schedule(self.schedule)
 
 
-def _object(path: str | os.PathLike, config: TableConfig, seed: int):
-    """An object's grasp file, exact mesh, cloud and random regions (the same for every model)."""
+def table_object(path: str | os.PathLike, config: TableConfig, seed: int):
+    """An object's grasp file, exact mesh, cloud and random regions, as the table draws them for
+    every model (``seed``: the table's seed plus the object's index in its split)."""
     f = read_grasp_file(path)
     if f.mesh is None:
         raise ValueError(f"{path}: no mesh to evaluate against")
@@ -131,7 +132,7 @@ def vcgs_object_metrics(model, path: str | os.PathLike, config: TableConfig, see
     and no SDF."""
     from cgdf.sampling.vcgs_run import run_vcgs
 
-    f, mesh, cloud, regions = _object(path, config, seed)
+    f, mesh, cloud, regions = table_object(path, config, seed)
     gripper = model.config.gripper
     result = run_vcgs(model, cloud, regions, n_grasps=config.n_grasps, evaluator=evaluator,
                       seed=seed).result
@@ -151,7 +152,7 @@ def object_metrics(model, threshold: float, path: str | os.PathLike, config: Tab
     from cgdf.eval.reconstruction import NoSurfaceError, reconstruction_cd
     from cgdf.sampling.sampler import SamplerConfig, sample
 
-    f, mesh, cloud, regions = _object(path, config, seed)
+    f, mesh, cloud, regions = table_object(path, config, seed)
     v, faces = f.mesh.vertices, f.mesh.faces
     gripper = model.config.gripper
 
