@@ -82,18 +82,21 @@ def register(sub) -> None:
     progress_argument(label)
     label.set_defaults(func=_label)
     train = add_command(evsub, "train", "train the grasp evaluator on labelled grasps")
-    train.add_argument("--labels", required=True, type=Path, nargs="+",
+    train.add_argument("--labels", type=Path, nargs="+", default=None,
                        help="from `cgdf evaluator label`; several directories train on all "
-                            "their objects' labels")
+                            "their objects' labels (required unless --resume)")
+    train.add_argument("--resume", action="store_true",
+                       help="continue the run in OUT from OUT/last.pt, with its labels and "
+                            "settings (only --max-minutes may be given anew)")
     train.add_argument("--init", type=Path, default=None, metavar="EVALUATOR",
                        help="start from this evaluator's weights (fine-tuning; its sizes are "
                             "kept) instead of random ones")
     train.add_argument("--val", type=Path, default=None,
                        help="held-out labels to validate on (e.g. of the val split)")
     train.add_argument("--out", required=True, type=Path,
-                       help="run directory: evaluator.pt and history.json")
+                       help="run directory: evaluator.pt, last.pt, history.json, train.mcap")
     train.add_argument("--overwrite", action="store_true",
-                       help="replace an evaluator.pt already in OUT")
+                       help="replace a run already in OUT")
     train.add_argument("--region-bit", action="store_true",
                        help="the cloud's points carry whether they are in the grasp's target "
                             "region (VCGS's evaluator; needs --source dataset labels)")
@@ -168,6 +171,10 @@ def _train(args: argparse.Namespace) -> int:
     from cgdf.outputs import check_outputs
     from cgdf.train.evaluator import train_evaluator
 
+    if args.resume:
+        return _resume(args)
+    if args.labels is None:
+        raise ValueError("--labels: required (or --resume to continue the run in --out)")
     check_outputs({"OUT/evaluator.pt": args.out / "evaluator.pt"}, {}, overwrite=args.overwrite)
     config = EvaluatorTrainConfig(
         steps=args.steps, batch_objects=args.batch_objects,
@@ -192,7 +199,28 @@ def _train(args: argparse.Namespace) -> int:
     command += ["--surface-normals"] if args.surface_normals else []
     command = shlex.join(command)
     path = train_evaluator(args.labels, args.out, val=args.val, config=config,
-                           evaluator_config=evaluator_config,
-                           progress=not args.no_progress, command=command, init=args.init)
+                           evaluator_config=evaluator_config, progress=not args.no_progress,
+                           command=command, init=args.init, overwrite=args.overwrite)
+    print(f"{path}: the evaluator (history in {args.out / 'history.json'})")
+    return 0
+
+
+def _resume(args: argparse.Namespace) -> int:
+    """``--resume``: the run's own labels and settings; any other given is refused."""
+    from cgdf.train.evaluator import train_evaluator
+
+    t = defaults(EvaluatorTrainConfig)
+    given = [f"--{name.replace('_', '-')}" for name, _ in _TRAIN_OPTIONS
+             if name != "max_minutes" and getattr(args, name) != t[name]]
+    given += [f"--{name.replace('_', '-')}" for name in ("labels", "val", "init", "local_points")
+              if getattr(args, name) is not None]
+    given += [f"--{name.replace('_', '-')}" for name in ("region_bit", "surface_normals",
+                                                          "overwrite") if getattr(args, name)]
+    given += ["--seed"] if args.seed != 0 else []
+    if given:
+        raise ValueError(f"--resume continues {args.out} with its recorded labels and settings; "
+                         f"drop {', '.join(given)}")
+    path = train_evaluator(None, args.out, config=EvaluatorTrainConfig(
+        max_minutes=args.max_minutes), progress=not args.no_progress, resume=True)
     print(f"{path}: the evaluator (history in {args.out / 'history.json'})")
     return 0

@@ -17,6 +17,7 @@ AUC of its grasps against their failing perturbations.
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import time
 from dataclasses import asdict
@@ -31,13 +32,14 @@ from cgdf import kin
 from cgdf.evaluator import EvaluatorConfig, GraspEvaluator, load_evaluator, save_evaluator
 from cgdf.evaluator.network import success_log_prob
 from cgdf.grasp import random_rotations
-from cgdf.model.checkpoint import model_hash
+from cgdf.model.checkpoint import CheckpointError, model_hash
 from cgdf.objects.surface import sample_surface
 from cgdf.outputs import write_json
-from cgdf.progress import ProgressBar
 from cgdf.train.adversarial import climb, exact_labels
 from cgdf.train.evaluator_config import EvaluatorTrainConfig
 from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels, region_flags
+from cgdf.train.loop import StepLoop
+from cgdf.train.trainer import NonFiniteTraining
 
 
 def read_label_dir(root: str | Path) -> list[ObjectLabels]:
@@ -205,32 +207,196 @@ def validate(evaluator: GraspEvaluator, objects: list[ObjectLabels], *, top: int
     return out
 
 
-def train_evaluator(labels: str | Path | list, out: str | Path, *,
+class EvaluatorTrainer(StepLoop):
+    """Owns the evaluator, optimiser, schedule, labels and logs of one run directory:
+    ``evaluator.pt`` (weights and lineage, at every validation and at the end), ``last.pt``
+    (everything to resume), ``history.json`` and the loss log ``train.mcap``.
+
+    ``init`` is an evaluator checkpoint to start from; its sizes replace ``evaluator_config``'s,
+    whose inputs (``region_bit``, ``surface_normals``) it must share. ``resume`` continues the
+    run in ``out`` exactly as recorded there (its labels, settings and lineage; a new
+    ``config.max_minutes`` applies): the draws are sequential, so their generator's state is
+    part of ``last.pt``."""
+
+    progress_label = "evaluator"
+    status_keys = ("loss",)
+
+    def __init__(self, labels: str | Path | list | None, out: str | Path, *,
+                 val: str | Path | None = None,
+                 config: EvaluatorTrainConfig = EvaluatorTrainConfig(),
+                 evaluator_config: EvaluatorConfig = EvaluatorConfig(),
+                 command: str | None = None, init: str | Path | None = None,
+                 resume: bool = False, overwrite: bool = False) -> None:
+        self.out = Path(out)
+        if not resume and not overwrite:
+            _refuse_earlier_run(self.out)
+        payload = None
+        if resume:
+            resumed, payload = _read_last(self.out)
+            lineage = payload["lineage"]
+            labels, val = lineage["labels"], lineage["val"]
+            config = EvaluatorTrainConfig.from_dict({**payload["train_config"],
+                                                     "max_minutes": config.max_minutes})
+        elif labels is None:
+            raise ValueError("train_evaluator: no label directories")
+        roots = [labels] if isinstance(labels, (str, Path)) else list(labels)
+        if not roots:
+            raise ValueError("train_evaluator: no label directories")
+        self.objects = [o for root in roots for o in read_label_dir(root)]
+        self.val_objects = read_label_dir(val) if val is not None else []
+        self.fingerprint = labels_fingerprint(self.objects)
+        self.config = config
+        self.step, self.history, self._seconds_before = 0, [], 0.0
+        self.rng = np.random.default_rng(config.seed)
+        if payload is not None:
+            if payload["labels_fingerprint"] != self.fingerprint:
+                raise ValueError(f"{self.out}/last.pt was trained on other labels than those "
+                                 f"now under {', '.join(map(str, roots))}")
+            self.evaluator, self.lineage = resumed, lineage
+        else:
+            self.evaluator, start_meta = _starting_evaluator(init, evaluator_config, config.seed)
+            _check_settings(roots, val, self.objects, self.val_objects, self.evaluator.config,
+                            config)
+            self.lineage = _lineage(roots, val, config, command, init, start_meta, self.objects)
+        self.optimizer = torch.optim.AdamW(self.evaluator.parameters(), lr=config.lr,
+                                           weight_decay=config.weight_decay)
+        # A warm-up of exactly one step (20 steps at 5 %) is an empty phase torch divides by.
+        warm_up = 0.05 if config.steps != 20 else 0.1
+        self.scheduler = torch.optim.lr_scheduler.OneCycleLR(
+            self.optimizer, config.lr, total_steps=config.steps, pct_start=warm_up)
+        if payload is not None:
+            self._restore(payload)
+        self.meshes = functools.cache(
+            lambda i: kin.Mesh(self.objects[i].vertices, self.objects[i].faces))
+        self.out.mkdir(parents=True, exist_ok=True)
+        from cgdf.runlog.json_log import JsonMcapLog
+
+        name = f"train-{int(time.time())}.mcap" if resume else "train.mcap"
+        self.log = JsonMcapLog(self.out / name, metadata={
+            "evaluator_config": self.evaluator.config.to_dict(), "train_config": asdict(config),
+            "labels_fingerprint": self.fingerprint, "resumed_at": self.step})
+        self._clock = time.monotonic()
+        self._parts: dict[str, float] = {}
+
+    @property
+    def path(self) -> Path:
+        """The evaluator checkpoint this run writes."""
+        return self.out / "evaluator.pt"
+
+    def train_step(self) -> dict[str, float]:
+        c = self.config
+        chosen = self.rng.choice(len(self.objects), min(c.batch_objects, len(self.objects)),
+                                 replace=False)
+        batch = _object_batch([self.objects[i] for i in chosen], c, self.rng,
+                              self.evaluator.config.region_bit)
+        if c.adversarial_grasps:
+            batch = _with_adversarial(self.evaluator, batch, [self.meshes(i) for i in chosen], c)
+        self.evaluator.train()
+        loss, parts = loss_of(self.evaluator, *batch[:5], c.set_weight)
+        if c.adversarial_grasps:  # how often climbing the evaluator still succeeds
+            found = batch[2][:, -c.adversarial_grasps:]
+            parts["climbed_success"] = float(((1 - found[..., 0]) * found[..., 2]).mean())
+        self.optimizer.zero_grad()
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.evaluator.parameters(), float("inf"))
+        if not (torch.isfinite(loss) and torch.isfinite(grad_norm)):
+            raise NonFiniteTraining.at(self.step + 1, {"loss": loss.detach()}, grad_norm,
+                                       self.optimizer)
+        self.optimizer.step()
+        self.scheduler.step()
+        self.step += 1
+        self._parts = parts
+        return {"loss": float(loss.detach()), **parts}
+
+    def validate(self) -> dict[str, float]:
+        """The step's record: wall seconds so far, its training losses and, with validation
+        labels, :func:`validate`'s scores."""
+        self.evaluator.eval()
+        record = {"seconds": round(self._elapsed(), 1), **self._parts}
+        if self.val_objects:
+            record.update(validate(self.evaluator, self.val_objects))
+        return record
+
+    def _finish(self) -> None:
+        if not self.history or self.history[-1]["step"] != self.step:  # stopped by the clock
+            record = self.validate()
+            self._log("/val", record)
+            self.history.append({"step": self.step, **record})
+
+    def save(self) -> None:
+        meta = {**self.lineage, "step": self.step, "history": self.history}
+        save_evaluator(self.path, self.evaluator, extra=meta)
+        save_evaluator(self.out / "last.pt", self.evaluator, extra={
+            **meta, "lineage": self.lineage, "labels_fingerprint": self.fingerprint,
+            "seconds": self._elapsed(), "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(), "rng": self.rng.bit_generator.state})
+        write_json(self.out / "history.json", self.history)
+
+    def _restore(self, payload: dict) -> None:
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.scheduler.load_state_dict(payload["scheduler"])
+        self.rng.bit_generator.state = payload["rng"]
+        self.step, self._seconds_before = int(payload["step"]), float(payload["seconds"])
+        self.history = list(payload["history"])
+
+    def _elapsed(self) -> float:
+        return self._seconds_before + time.monotonic() - self._clock
+
+    def close(self) -> None:
+        self.log.close()
+
+    def _log(self, topic: str, record: dict) -> None:
+        self.log.log(topic, self.step, record)
+
+
+def train_evaluator(labels: str | Path | list | None, out: str | Path, *,
                     val: str | Path | None = None,
                     config: EvaluatorTrainConfig = EvaluatorTrainConfig(),
                     evaluator_config: EvaluatorConfig = EvaluatorConfig(),
                     progress: bool = True, command: str | None = None,
-                    init: str | Path | None = None) -> Path:
-    """Trains an evaluator on the labels under ``labels`` (one directory or several) and writes
-    ``out/evaluator.pt`` (at every validation and at the end) and ``out/history.json``; returns
-    the checkpoint's path. ``init`` is an evaluator checkpoint to start from; its sizes replace
-    ``evaluator_config``'s, whose inputs (``region_bit``, ``surface_normals``) it must share."""
-    roots = [labels] if isinstance(labels, (str, Path)) else list(labels)
-    if not roots:
-        raise ValueError("train_evaluator: no label directories")
-    objects = [o for root in roots for o in read_label_dir(root)]
-    val_objects = read_label_dir(val) if val is not None else []
-    start, start_meta = None, {}
-    if init is not None:
-        start, start_meta = load_evaluator(init)
-        for field, what in (("region_bit", "the region bit"),
-                            ("surface_normals", "surface normals")):
-            if getattr(start.config, field) != getattr(evaluator_config, field):
-                has = "with" if getattr(start.config, field) else "without"
-                wants = "with" if getattr(evaluator_config, field) else "without"
-                raise ValueError(f"{init}: an evaluator {has} {what} cannot start one "
-                                 f"{wants} {what}")
-        evaluator_config = start.config
+                    init: str | Path | None = None, resume: bool = False,
+                    overwrite: bool = False) -> Path:
+    """Trains an evaluator on the labels under ``labels`` (one directory or several; ``None``
+    when resuming) in the run directory ``out`` (:class:`EvaluatorTrainer`); returns the
+    evaluator checkpoint's path."""
+    trainer = EvaluatorTrainer(labels, out, val=val, config=config,
+                               evaluator_config=evaluator_config, command=command, init=init,
+                               resume=resume, overwrite=overwrite)
+    trainer.run(progress=progress)
+    return trainer.path
+
+
+def labels_fingerprint(objects: list[ObjectLabels]) -> str:
+    """A digest of the labelled objects: their names and every grasp's pose and labels."""
+    digest = hashlib.sha256()
+    for o in objects:
+        digest.update(str(o.attrs.get("object", "?")).encode())
+        for array in (o.object_from_grasp, o.collision, o.contacts, o.antipodal, o.pairs,
+                      o.pair_closed):
+            digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()[:16]
+
+
+def _starting_evaluator(init: str | Path | None, wanted: EvaluatorConfig,
+                        seed: int) -> tuple[GraspEvaluator, dict]:
+    """A new run's evaluator and the metadata of ``init``: its weights and sizes (a fine-tune
+    keeps what its evaluator reads), or fresh weights drawn from ``seed``."""
+    torch.manual_seed(seed)
+    if init is None:
+        return GraspEvaluator(wanted), {}
+    start, meta = load_evaluator(init)
+    for field, what in (("region_bit", "the region bit"), ("surface_normals", "surface normals")):
+        if getattr(start.config, field) != getattr(wanted, field):
+            has = "with" if getattr(start.config, field) else "without"
+            wants = "with" if getattr(wanted, field) else "without"
+            raise ValueError(f"{init}: an evaluator {has} {what} cannot start one {wants} "
+                             f"{what}")
+    return start, meta
+
+
+def _check_settings(roots: list, val, objects: list[ObjectLabels],
+                    val_objects: list[ObjectLabels], evaluator_config: EvaluatorConfig,
+                    config: EvaluatorTrainConfig) -> None:
     if evaluator_config.region_bit:
         for root, group in ((", ".join(map(str, roots)), objects), (val, val_objects)):
             without = [o.attrs.get("object", "?") for o in group if not o.has_regions]
@@ -241,62 +407,43 @@ def train_evaluator(labels: str | Path | list, out: str | Path, *,
     if config.adversarial_grasps and evaluator_config.region_bit:
         raise ValueError("adversarial grasps climb an evaluator the way guidance does; one with "
                          "the region bit does not guide")
-    meshes = functools.cache(lambda i: kin.Mesh(objects[i].vertices, objects[i].faces))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    evaluator = start if start is not None else GraspEvaluator(evaluator_config)
-    optimiser = torch.optim.AdamW(evaluator.parameters(), lr=config.lr,
-                                  weight_decay=config.weight_decay)
-    # A warm-up of exactly one step (20 steps at 5 %) is an empty phase torch divides by.
-    warm_up = 0.05 if config.steps != 20 else 0.1
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, config.lr, total_steps=config.steps,
-                                                   pct_start=warm_up)
-    ways = sorted({o.attrs.get("source", "generator") for o in objects})
-    lineage = {"labels": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
-               "val": None if val is None else str(val),
-               "train_config": asdict(config), "command": command,
-               "label_settings": _label_settings(roots[0]) if len(roots) == 1
-               else [_label_settings(r) for r in roots],
-               "init": None if init is None else {
-                   "path": str(init), "hash": model_hash(init),
-                   "step": start_meta.get("step"), "command": start_meta.get("command")},
-               "label_source": "+".join(ways)}  # "generator" (CGDF's way) or "dataset" (VCGS's)
-    history, started, path = [], time.monotonic(), out / "evaluator.pt"
-    with ProgressBar("evaluator", config.steps, enabled=progress) as bar:
-        for step in range(1, config.steps + 1):
-            chosen = rng.choice(len(objects), min(config.batch_objects, len(objects)),
-                                replace=False)
-            batch = _object_batch([objects[i] for i in chosen], config, rng,
-                                  evaluator_config.region_bit)
-            if config.adversarial_grasps:
-                batch = _with_adversarial(evaluator, batch, [meshes(i) for i in chosen], config)
-            evaluator.train()
-            loss, parts = loss_of(evaluator, *batch[:5], config.set_weight)
-            if config.adversarial_grasps:  # how often climbing the evaluator still succeeds
-                found = batch[2][:, -config.adversarial_grasps:]
-                parts["climbed_success"] = float(((1 - found[..., 0]) * found[..., 2]).mean())
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            schedule.step()
-            bar.update(advance=1, status=f"loss {loss.item():.3f}")
-            timed_out = config.max_minutes > 0 and \
-                time.monotonic() - started > 60 * config.max_minutes
-            if step % config.eval_every == 0 or step == config.steps or timed_out:
-                evaluator.eval()
-                record = {"step": step, "seconds": round(time.monotonic() - started, 1), **parts}
-                if val_objects:
-                    record.update(validate(evaluator, val_objects))
-                history.append(record)
-                save_evaluator(path, evaluator, extra={**lineage, "step": step,
-                                                        "history": history})
-                write_json(out / "history.json", history)
-            if timed_out:
-                break
-    return path
 
+
+def _lineage(roots: list, val, config: EvaluatorTrainConfig, command: str | None, init,
+             start_meta: dict, objects: list[ObjectLabels]) -> dict:
+    """What the checkpoint records of where the evaluator came from."""
+    ways = sorted({o.attrs.get("source", "generator") for o in objects})
+    return {"labels": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
+            "val": None if val is None else str(val),
+            "train_config": asdict(config), "command": command,
+            "label_settings": _label_settings(roots[0]) if len(roots) == 1
+            else [_label_settings(r) for r in roots],
+            "init": None if init is None else {
+                "path": str(init), "hash": model_hash(init),
+                "step": start_meta.get("step"), "command": start_meta.get("command")},
+            "label_source": "+".join(ways)}  # "generator" (CGDF's way) or "dataset" (VCGS's)
+
+
+def _read_last(out: Path) -> tuple[GraspEvaluator, dict]:
+    """The evaluator and state of ``out/last.pt``, refused unless it is a run's."""
+    evaluator, payload = load_evaluator(out / "last.pt")
+    missing = [k for k in _RESUME_KEYS if k not in payload]
+    if missing:
+        raise CheckpointError(f"{out}/last.pt is an evaluator but not a run to resume "
+                              f"(no {', '.join(missing)})")
+    return evaluator, payload
+
+
+_RESUME_KEYS = ("lineage", "train_config", "labels_fingerprint", "seconds", "optimizer",
+                "scheduler", "rng", "step", "history")
+
+
+def _refuse_earlier_run(out: Path) -> None:
+    """A new run into a directory that holds one would replace its checkpoints and log."""
+    found = [n for n in ("evaluator.pt", "last.pt", "train.mcap") if (out / n).exists()]
+    if found:
+        raise ValueError(f"{out} holds an evaluator run ({', '.join(found)}): pass --resume to "
+                         f"continue it, --overwrite to replace it, or choose another --out")
 
 
 def _label_settings(root: str | Path) -> dict | None:

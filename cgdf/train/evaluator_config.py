@@ -128,6 +128,7 @@ class EvaluatorTrainConfig:
     adversarial_step: tuple[float, float] = (0.004, 0.04)
     """Each climbing step's move of the grasp center (m) and turn about it (rad)."""
     eval_every: int = 250
+    """Steps between validations and checkpoints."""
     max_minutes: float = 0.0
     """Stop (with a checkpoint) after this wall time; 0: no limit."""
     seed: int = 0
@@ -153,3 +154,16 @@ class EvaluatorTrainConfig:
                              f"got {self.adversarial_step}")
         if self.pairs_per_object < 0 or not math.isfinite(self.lr) or self.lr <= 0:
             raise ValueError("evaluator training: pairs_per_object must be >= 0 and lr > 0")
+
+    @property
+    def val_every(self) -> int:  # the step loop's names (cgdf.train.loop)
+        return self.eval_every
+
+    @property
+    def checkpoint_every(self) -> int:
+        return self.eval_every
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "EvaluatorTrainConfig":
+        """The settings as a checkpoint records them (``asdict``)."""
+        return cls(**{**d, "adversarial_step": tuple(d["adversarial_step"])})

@@ -203,3 +203,66 @@ def test_twenty_steps_train(slab_labels, tmp_path):
                                   pairs_per_object=2, eval_every=20)
     path = train_evaluator(slab_labels / "train", tmp_path, config=config, progress=False)
     assert [h["step"] for h in load_evaluator(path)[1]["history"]] == [20]
+
+
+def test_a_stopped_run_resumes_to_the_same_evaluator(slab_labels, tmp_path, capsys):
+    """The label draws are sequential; their state rides in last.pt, so a run stopped after
+    step 3 and resumed ends where one never stopped does, history included."""
+    from cgdf.cli import main
+    from cgdf.train.evaluator import EvaluatorTrainer, train_evaluator
+    from cgdf.train.evaluator_config import EvaluatorTrainConfig
+
+    config = EvaluatorTrainConfig(steps=6, batch_objects=1, grasps_per_object=8,
+                                  pairs_per_object=2, eval_every=2, seed=3)
+    whole = train_evaluator(slab_labels / "train", tmp_path / "whole", val=slab_labels / "val",
+                            config=config, progress=False)
+    stopped = EvaluatorTrainer(slab_labels / "train", tmp_path / "run", val=slab_labels / "val",
+                               config=config)
+    stopped.run(progress=False, until=3)
+    stopped.close()  # as a killed run's log ends
+    assert load_evaluator(tmp_path / "run" / "evaluator.pt")[1]["step"] == 3
+    with pytest.raises(ValueError, match="holds an evaluator run"):
+        EvaluatorTrainer(slab_labels / "train", tmp_path / "run", config=config)
+    assert main(["evaluator", "train", "--out", str(tmp_path / "run"), "--resume", "--lr",
+                 "0.01", "--no-progress"]) == 2
+    assert "drop --lr" in capsys.readouterr().err
+    assert main(["evaluator", "train", "--out", str(tmp_path / "run"), "--resume",
+                 "--no-progress"]) == 0
+    a, meta_a = load_evaluator(whole)
+    b, meta_b = load_evaluator(tmp_path / "run" / "evaluator.pt")
+    for (name, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        assert torch.equal(x, y), name
+    steps = lambda meta: [h["step"] for h in meta["history"]]  # noqa: E731
+    assert steps(meta_a) == steps(meta_b) == [2, 4, 6]
+    assert meta_a["history"][-1]["success_auc"] == meta_b["history"][-1]["success_auc"]
+    assert (tmp_path / "run" / "train.mcap").is_file()
+    assert len(list((tmp_path / "run").glob("train-*.mcap"))) == 1  # the resumed part's log
+
+
+def test_resuming_needs_a_run(slab_labels, tmp_path):
+    from cgdf.train.evaluator import train_evaluator
+    from cgdf.train.evaluator_config import EvaluatorTrainConfig
+
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        train_evaluator(None, tmp_path / "empty", resume=True, progress=False)
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    save_evaluator(plain / "last.pt", GraspEvaluator(EvaluatorConfig()))
+    with pytest.raises(CheckpointError, match="not a run to resume"):
+        train_evaluator(None, plain, resume=True, progress=False)
+    with pytest.raises(ValueError, match="no label directories"):
+        train_evaluator(None, tmp_path / "new", progress=False,
+                        config=EvaluatorTrainConfig(steps=1))
+
+
+def test_the_time_limit_stops_with_a_validated_checkpoint(slab_labels, tmp_path):
+    from cgdf.train.evaluator import train_evaluator
+    from cgdf.train.evaluator_config import EvaluatorTrainConfig
+
+    config = EvaluatorTrainConfig(steps=50, batch_objects=1, grasps_per_object=8,
+                                  pairs_per_object=2, eval_every=25, max_minutes=1e-9)
+    path = train_evaluator(slab_labels / "train", tmp_path, val=slab_labels / "val",
+                           config=config, progress=False)
+    meta = load_evaluator(path)[1]
+    assert meta["step"] == 1 and [h["step"] for h in meta["history"]] == [1]
+    assert "success_auc" in meta["history"][0] and meta["history"][0]["seconds"] >= 0
