@@ -1,5 +1,6 @@
 """Arm sets: one grasp per region combined into a set for K arms, keeping only sets whose
-grippers do not intersect and stay apart, ranked by energy (or by force closure on a mesh)."""
+grippers do not intersect and stay apart, ranked by energy (or by force closure on a mesh, or by
+a scorer), and no set twice (near-copies of a taken set are skipped)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 from cgdf import kin
 from cgdf.grasp.centers import grasp_centers
 from cgdf.grasp.checks import check_grasps
+from cgdf.grasp.coverage import same_grasps
 
 FAILED_GRASP_COST = 1e6
 """Ranking with a mesh, added to a grasp's cost once for each tier it falls below: collision-free
@@ -20,6 +22,9 @@ other arms may still close it), then the rest (a set with such an arm never clos
 orders each tier."""
 MAX_COMBINATIONS = 200_000
 """Candidates per region are cut so that candidates^K stays below this."""
+SHORTLIST_PER_SET = 20
+"""Valid sets per set asked for that are ranked (by the mesh or a scorer) and thinned to
+distinct ones (:func:`distinct_sets`)."""
 
 
 @dataclass
@@ -50,12 +55,13 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     region the ``candidates`` of lowest ``cost`` (``(K, G)``, lower is better; the energy by
     default) are combined, and valid sets are ordered by their summed cost. A set is valid when
     no two of its grippers intersect and their grasp centers are at least ``min_distance``
-    apart. A shortlist of the best (20 × ``max_sets``) can then be re-ranked: with a ``mesh``,
-    by the friction-cone ε of their jaw contacts (sets whose jaws miss or whose grippers collide
-    count as failures), the candidates then taken tier by tier of the exact single-grasp check
-    (:data:`FAILED_GRASP_COST`); with ``score_sets`` (poses ``(S, K, 4, 4)`` →
-    scores ``(S,)``, higher is better), by its scores. The summed cost breaks ties. A single
-    region gives one-arm sets.
+    apart. A shortlist of the best (:data:`SHORTLIST_PER_SET` × ``max_sets``) can then be
+    re-ranked: with a ``mesh``, by the friction-cone ε of their jaw contacts (sets whose jaws
+    miss or whose grippers collide count as failures), the candidates then taken tier by tier
+    of the exact single-grasp check (:data:`FAILED_GRASP_COST`); with ``score_sets`` (poses
+    ``(S, K, 4, 4)`` → scores ``(S,)``, higher is better), by its scores. The summed cost breaks
+    ties. The first ``max_sets`` distinct sets of the shortlist are returned
+    (:func:`distinct_sets`). A single region gives one-arm sets.
     """
     if mesh is not None and score_sets is not None:
         raise ValueError("arm sets are re-ranked by the mesh's force closure or by a scorer, "
@@ -100,8 +106,7 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
     if len(flat) == 0:
         return []
     order = flat[np.argsort(total.ravel()[flat], kind="stable")]
-    reranked = mesh is not None or score_sets is not None
-    shortlist = order[: max_sets * (20 if reranked else 1)]
+    shortlist = order[: max_sets * SHORTLIST_PER_SET]
     sets = []
     for f in shortlist:
         local = np.unravel_index(f, total.shape)
@@ -112,7 +117,26 @@ def assemble(poses: np.ndarray, energy: np.ndarray, usable: np.ndarray | None = 
         _rank_by_force_closure(sets, hand, mesh, mu)
     elif score_sets is not None:
         _rank_by_score(sets, score_sets)
-    return sets[:max_sets]
+    return distinct_sets(sets, max_sets, gripper)
+
+
+def distinct_sets(sets: list[ArmSet], n: int, gripper: str = "da2") -> list[ArmSet]:
+    """The first ``n`` of ``sets`` (in order) that differ from every set taken before them: a
+    set is skipped when each of its arms is the same grasp (:func:`~cgdf.grasp.coverage.
+    same_grasps`) as that arm of a taken set. Re-seeding fills a region with near-copies of its
+    best grasps, and ten copies of one set are one option to a robot, not ten."""
+    if not sets:
+        return []
+    arms = np.stack([s.object_from_grasp for s in sets])  # (S, K, 4, 4)
+    same = np.stack([same_grasps(arms[:, k], arms[:, k], gripper=gripper)
+                     for k in range(arms.shape[1])]).all(axis=0)  # (S, S): the same set
+    taken: list[int] = []
+    for i in range(len(sets)):
+        if not same[i, taken].any():
+            taken.append(i)
+            if len(taken) == n:
+                break
+    return [sets[i] for i in taken]
 
 
 def _rank_by_score(sets: list[ArmSet], score_sets: Callable[[np.ndarray], np.ndarray]) -> None:

@@ -93,3 +93,26 @@ def test_ranking_by_force_closure_takes_grasps_the_threshold_did_not_keep(slab_r
     rows = pipeline_metrics(result, cloud, regions, mesh, "da2", None, TableConfig())
     assert rows["pipeline_energy"] == {"fc_cone": 0.0, "sets": 0}  # the table's rows agree
     assert rows["pipeline_exact"]["sets"] > 0 and rows["pipeline_exact"]["fc_cone"] > 0
+
+
+def test_near_copies_of_a_set_are_one_set(slab_regions):
+    """Re-seeding leaves jittered copies of a region's best grasps: ten sets built from copies of
+    one grasp per arm are one option, so the others come from other grasps."""
+    from cgdf.grasp import same_grasps
+
+    mesh, poses, energy = slab_regions
+    jitter = np.eye(4)
+    jitter[:3, 3] = [0.0, 0.0, 0.004]  # 4 mm along the pad: the same grasp
+    copies = np.stack([np.concatenate([np.stack([poses[r, 0] @ jitter] * 6), poses[r, :6]])
+                       for r in range(2)])  # six copies of each region's grasp 0 first
+    low = np.tile(np.r_[np.full(6, -9.0), np.linspace(-5, -4, 6)], (2, 1))
+    assert same_grasps(copies[0, :6], copies[0, :6]).all()
+    for how in ({}, {"mesh": mesh}):
+        sets = assemble(copies, low, max_sets=5, **how)
+        assert len(sets) == 5
+        for i, a in enumerate(sets):  # no two sets alike in every arm
+            for b in sets[:i]:
+                assert not all(same_grasps(a.object_from_grasp[k], b.object_from_grasp[k])[0, 0]
+                               for k in range(2))
+        # The copies' set is the best by energy; after it, sets of other grasps.
+        assert sum(all(g < 7 for g in s.grasps) for s in sets) == 1
