@@ -39,7 +39,7 @@ from cgdf.train.adversarial import climb, exact_labels
 from cgdf.train.evaluator_config import EvaluatorTrainConfig
 from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels, region_flags
 from cgdf.train.loop import StepLoop
-from cgdf.train.trainer import NonFiniteTraining
+from cgdf.train.trainer import NonFiniteTraining, _refuse_earlier_run
 
 
 def read_label_dir(root: str | Path) -> list[ObjectLabels]:
@@ -229,7 +229,7 @@ class EvaluatorTrainer(StepLoop):
                  resume: bool = False, overwrite: bool = False) -> None:
         self.out = Path(out)
         if not resume and not overwrite:
-            _refuse_earlier_run(self.out)
+            _refuse_earlier_run(self.out, ("evaluator.pt", "last.pt", "train.mcap"))
         payload = None
         if resume:
             resumed, payload = _read_last(self.out)
@@ -436,14 +436,6 @@ def _read_last(out: Path) -> tuple[GraspEvaluator, dict]:
 
 _RESUME_KEYS = ("lineage", "train_config", "labels_fingerprint", "seconds", "optimizer",
                 "scheduler", "rng", "step", "history")
-
-
-def _refuse_earlier_run(out: Path) -> None:
-    """A new run into a directory that holds one would replace its checkpoints and log."""
-    found = [n for n in ("evaluator.pt", "last.pt", "train.mcap") if (out / n).exists()]
-    if found:
-        raise ValueError(f"{out} holds an evaluator run ({', '.join(found)}): pass --resume to "
-                         f"continue it, --overwrite to replace it, or choose another --out")
 
 
 def _label_settings(root: str | Path) -> dict | None:

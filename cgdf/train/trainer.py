@@ -151,9 +151,11 @@ def _at_plane_resolution(config: ModelConfig, resolution: int, resume: bool) -> 
     return replace(config, plane_resolution=resolution)
 
 
-def _refuse_earlier_run(out: Path) -> None:
-    """A new run into a directory that holds one would replace its checkpoints and log."""
-    found = [n for n in ("model.pt", "last.pt", "train.mcap") if (out / n).exists()]
+def _refuse_earlier_run(out: Path, files: tuple[str, ...] = ("model.pt", "last.pt",
+                                                              "train.mcap")) -> None:
+    """A new run into a directory that holds one (any of ``files``) would replace its
+    checkpoints and log."""
+    found = [n for n in files if (out / n).exists()]
     if found:
         raise ValueError(f"{out} holds a training run ({', '.join(found)}): pass --resume to "
                          f"continue it, --overwrite to replace it, or choose another --out")

@@ -221,7 +221,7 @@ def test_a_stopped_run_resumes_to_the_same_evaluator(slab_labels, tmp_path, caps
     stopped.run(progress=False, until=3)
     stopped.close()  # as a killed run's log ends
     assert load_evaluator(tmp_path / "run" / "evaluator.pt")[1]["step"] == 3
-    with pytest.raises(ValueError, match="holds an evaluator run"):
+    with pytest.raises(ValueError, match="holds a training run"):
         EvaluatorTrainer(slab_labels / "train", tmp_path / "run", config=config)
     assert main(["evaluator", "train", "--out", str(tmp_path / "run"), "--resume", "--lr",
                  "0.01", "--no-progress"]) == 2
