@@ -230,11 +230,12 @@ def graspable(result: dict) -> bool:
     return bool(arms) and all(a > 0 for a in arms)
 
 
-RESULTS_VERSION = 3
+RESULTS_VERSION = 4
 """Keys cached per-object results beside the settings. Bump it with any change that alters what
 an object's result holds under the same settings; results cached under another version (or none)
 are computed again, so a resumed table never mixes two versions of the code's numbers.
-2: exact-check arm sets from every grasp, touching ones next. 3: no arm set twice."""
+2: exact-check arm sets from every grasp, touching ones next. 3: no arm set twice. 4: re-seeded
+copies jittered by 10 mm and 0.1 rad (was 5 mm and 0.05 rad)."""
 
 
 def _settings_key(config: TableConfig, plan: Reseeding) -> dict:

@@ -27,10 +27,16 @@ if TYPE_CHECKING:  # the settings are read by the command line, which does not l
 
 SCORES = ("evaluator", "energy")
 """What ranks the grasps when re-seeding."""
+RESEED_JITTER_M = 0.01
+"""Standard deviation (m) of the offset given to a re-seeded copy's center (at 5 mm, a third
+fewer grasps stay distinct for the same FC: docs/results.md, "wider copies")."""
+RESEED_JITTER_RAD = 0.1
+"""Standard deviation (rad) of the rotation given to a re-seeded copy, per tangent axis."""
 JITTER_M = 0.005
-"""Standard deviation (m) of the offset given to a copied grasp center."""
+"""Standard deviation (m) of the offset given to a recalled stray's copy."""
 JITTER_RAD = 0.05
-"""Standard deviation (rad) of the rotation given to a copied grasp, per tangent axis."""
+"""Standard deviation (rad) of the rotation given to a recalled stray's copy, per tangent
+axis."""
 STRAY_MARGIN = 0.02
 """How far (m) beyond the cloud's point spacing a grasp center may lie from every cloud point
 before it counts as a stray (the failure taxonomy's floating test is 2 cm from the surface;
@@ -137,8 +143,8 @@ def _in_reach(schedule: LangevinSchedule, steps) -> tuple[int, ...]:
 
 
 def reseed(centers: torch.Tensor, rotations: torch.Tensor, score: torch.Tensor, keep: float,
-           generator: torch.Generator, *, jitter_m: float = JITTER_M,
-           jitter_rad: float = JITTER_RAD) -> tuple[torch.Tensor, torch.Tensor]:
+           generator: torch.Generator, *, jitter_m: float = RESEED_JITTER_M,
+           jitter_rad: float = RESEED_JITTER_RAD) -> tuple[torch.Tensor, torch.Tensor]:
     """Per row of ``score (B, G)`` (lower is better), the ``G − ⌈keep·G⌉`` worst grasps become
     copies of grasps drawn uniformly from the ``⌈keep·G⌉`` best, each copy offset by
     ``N(0, jitter_m²)`` per axis and turned by ``Exp(N(0, jitter_rad²))``; the kept grasps are
