@@ -210,13 +210,11 @@ def _resume(args: argparse.Namespace) -> int:
     from cgdf.train.evaluator import train_evaluator
 
     t = defaults(EvaluatorTrainConfig)
-    given = [f"--{name.replace('_', '-')}" for name, _ in _TRAIN_OPTIONS
-             if name != "max_minutes" and getattr(args, name) != t[name]]
-    given += [f"--{name.replace('_', '-')}" for name in ("labels", "val", "init", "local_points")
-              if getattr(args, name) is not None]
-    given += [f"--{name.replace('_', '-')}" for name in ("region_bit", "surface_normals",
-                                                          "overwrite") if getattr(args, name)]
-    given += ["--seed"] if args.seed != 0 else []
+    unset = {**{name: t[name] for name, _ in _TRAIN_OPTIONS if name != "max_minutes"},
+             "labels": None, "val": None, "init": None, "local_points": None,
+             "region_bit": False, "surface_normals": False, "overwrite": False, "seed": 0}
+    given = ["--" + name.replace("_", "-") for name, default in unset.items()
+             if getattr(args, name) != default]
     if given:
         raise ValueError(f"--resume continues {args.out} with its recorded labels and settings; "
                          f"drop {', '.join(given)}")

@@ -237,9 +237,7 @@ class EvaluatorTrainer(StepLoop):
             labels, val = lineage["labels"], lineage["val"]
             config = EvaluatorTrainConfig.from_dict({**payload["train_config"],
                                                      "max_minutes": config.max_minutes})
-        elif labels is None:
-            raise ValueError("train_evaluator: no label directories")
-        roots = [labels] if isinstance(labels, (str, Path)) else list(labels)
+        roots = [labels] if isinstance(labels, (str, Path)) else list(labels or [])
         if not roots:
             raise ValueError("train_evaluator: no label directories")
         self.objects = [o for root in roots for o in read_label_dir(root)]
@@ -300,7 +298,7 @@ class EvaluatorTrainer(StepLoop):
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.evaluator.parameters(), float("inf"))
         if not (torch.isfinite(loss) and torch.isfinite(grad_norm)):
-            raise NonFiniteTraining.at(self.step + 1, {"loss": loss.detach()}, grad_norm,
+            raise NonFiniteTraining.at(self.step, {"loss": loss.detach()}, grad_norm,
                                        self.optimizer)
         self.optimizer.step()
         self.scheduler.step()
@@ -319,9 +317,7 @@ class EvaluatorTrainer(StepLoop):
 
     def _finish(self) -> None:
         if not self.history or self.history[-1]["step"] != self.step:  # stopped by the clock
-            record = self.validate()
-            self._log("/val", record)
-            self.history.append({"step": self.step, **record})
+            self._record_validation()
 
     def save(self) -> None:
         meta = {**self.lineage, "step": self.step, "history": self.history}

@@ -83,11 +83,15 @@ class StepLoop:
         last = self.train_step()
         self._log("/train", last)
         if self.step % self.config.val_every == 0 or self.step == self.config.steps:
-            val = self.validate()
-            if val:
-                self._log("/val", val)
-                self.history.append({"step": self.step, **val})
-            last.update(val)
+            last.update(self._record_validation())
         if self.step % self.config.checkpoint_every == 0:
             self.save()
         return last
+
+    def _record_validation(self) -> dict[str, float]:
+        """Validates now, logging the result and adding it to ``history``."""
+        val = self.validate()
+        if val:
+            self._log("/val", val)
+            self.history.append({"step": self.step, **val})
+        return val

@@ -266,3 +266,21 @@ def test_the_time_limit_stops_with_a_validated_checkpoint(slab_labels, tmp_path)
     meta = load_evaluator(path)[1]
     assert meta["step"] == 1 and [h["step"] for h in meta["history"]] == [1]
     assert "success_auc" in meta["history"][0] and meta["history"][0]["seconds"] >= 0
+
+
+def test_a_diverging_step_stops_training_and_keeps_nothing(slab_labels, tmp_path, capsys):
+    from cgdf.cli import main
+    from cgdf.train.evaluator import EvaluatorTrainer
+    from cgdf.train.evaluator_config import EvaluatorTrainConfig
+    from cgdf.train.trainer import NonFiniteTraining
+
+    config = EvaluatorTrainConfig(steps=4, batch_objects=1, grasps_per_object=8,
+                                  pairs_per_object=2, eval_every=2)
+    trainer = EvaluatorTrainer(slab_labels / "train", tmp_path / "run", config=config)
+    with torch.no_grad():
+        next(trainer.evaluator.parameters()).fill_(float("nan"))  # as a diverged step leaves it
+    with pytest.raises(NonFiniteTraining, match="training step 0: the loss or its gradient"):
+        trainer.run(progress=False)
+    assert trainer.step == 0 and not (tmp_path / "run" / "evaluator.pt").exists()
+    assert main(["evaluator", "train", "--out", str(tmp_path / "new"), "--no-progress"]) == 2
+    assert "--labels: required (or --resume" in capsys.readouterr().err
