@@ -229,9 +229,12 @@ class GraspDataset(Dataset):
             raise FileNotFoundError(f"{path}: listed in the split but missing")
         cache_path = self._cache_path(path)
         if self.cache and cache_path.is_file():
-            with np.load(cache_path) as z:
-                return ObjectPools(name, z["surface"], z["sdf_points"], z["sdf"], z["grasps"],
-                                   z["negatives"])
+            try:
+                with open(cache_path, "rb") as fh, np.load(fh) as z:  # fh: closed on failure
+                    return ObjectPools(name, z["surface"], z["sdf_points"], z["sdf"],
+                                       z["grasps"], z["negatives"])
+            except Exception:  # noqa: BLE001 - a damaged cache entry is recomputed, replaced
+                pass
         f = read_grasp_file(path)
         pools = compute_pools(f, self.config, seed=self.seed)
         if len(pools.grasps) == 0:

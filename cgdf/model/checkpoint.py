@@ -12,6 +12,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import torch
@@ -84,6 +85,20 @@ def write_payload(path: str | os.PathLike, payload: dict) -> Path:
     return path
 
 
+def load_failure(exc: Exception) -> str:
+    """One line on why ``torch.load(weights_only=True)`` failed. torch's own messages run to
+    paragraphs, and for a file that is not a checkpoint they advise loading it with
+    ``weights_only=False``, which would run whatever code the file holds."""
+    text = str(exc)
+    if "Weights only load failed" in text:
+        foreign = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        if foreign:
+            return f"it holds a Python object of type {foreign.group(1)}, which is not loaded"
+        return "not a file torch.save wrote, or damaged"
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return f"{type(exc).__name__}: {lines[0].split('. ')[0]}" if lines else type(exc).__name__
+
+
 def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu", *,
                     kind: str = FORMAT) -> dict:
     """The checkpoint's contents; ``kind`` is the format it must have (the energy model's by
@@ -98,8 +113,8 @@ def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
     try:
         payload = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for bad files
-        raise CheckpointError(f"{path}: not a readable checkpoint "
-                              f"({type(exc).__name__}: {exc})") from exc
+        raise CheckpointError(f"{path}: not a readable checkpoint ({load_failure(exc)})"
+                              ) from exc
     if not isinstance(payload, dict) or payload.get("format") != kind:
         found = payload.get("format") if isinstance(payload, dict) else None
         raise CheckpointError(f"{path}: not a {KINDS.get(kind, kind)} (format {kind!r} "

@@ -97,7 +97,13 @@ def load_input(path: str | os.PathLike, seed: int = 0, n_points: int = CLOUD_POI
             raise ValueError(f"{path}: the grasp file's mesh was not found")
         return from_object(f.mesh, seed, n_points)
     if suffix == ".npy":
-        return _cloud_input(path, np.load(path, allow_pickle=False), seed, n_points)
+        try:
+            points = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:  # no .npy header, pickled, truncated
+            # numpy's words for a pickle advise loading it unsafely; never do that here
+            reason = "it holds pickled Python objects" if "pickle" in str(exc) else exc
+            raise ValueError(f"{path}: not a readable .npy array of points ({reason})") from exc
+        return _cloud_input(path, points, seed, n_points)
     import trimesh
 
     try:

@@ -46,7 +46,7 @@ def convex_parts(vertices: np.ndarray, faces: np.ndarray, *, threshold: float = 
     path = cache_dir() / f"{key}.npz"
     if cache and path.is_file():
         try:
-            with np.load(path) as z:
+            with open(path, "rb") as fh, np.load(fh) as z:  # fh: closed on failure
                 return np.split(z["points"], np.cumsum(z["sizes"])[:-1])
         except Exception:  # noqa: BLE001 - any damaged cache entry is recomputed and overwritten
             pass

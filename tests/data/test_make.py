@@ -154,6 +154,18 @@ def test_torch_dataset_is_deterministic_and_caches_geometry(dataset_dir):
     assert batch.grasps.shape == (2, 16, 4, 4) and batch.negatives is None
 
 
+def test_a_damaged_cache_entry_is_recomputed_and_replaced(dataset_dir):
+    out, _, _ = dataset_dir
+    fresh = GraspDataset(out, "all", config=SMALL, seed=11, cache=False)[0]
+    warm = GraspDataset(out, "all", config=SMALL, seed=11)
+    warm[0]
+    entry = warm._cache_path(out / "grasps" / f"{warm.names[0]}.h5")
+    entry.write_bytes(entry.read_bytes()[:100])  # a cut-off copy
+    again = GraspDataset(out, "all", config=SMALL, seed=11)[0]
+    torch.testing.assert_close(again.points, fresh.points)
+    assert entry.stat().st_size > 100  # written anew
+
+
 def _load_with_the_rename_held(root, barrier) -> None:
     """Loads object 0 with a cold cache, holding its final rename until the other process has
     written its cache file too (the torchrun race: every rank fills the same cache at once)."""

@@ -124,8 +124,9 @@ def test_bad_checkpoints_are_rejected_clearly(tiny_data, tmp_path):
         load_model(tmp_path / "missing.pt")
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint at all")
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
-        load_model(garbage)
+    with pytest.raises(CheckpointError, match=r"not a readable checkpoint \(not a file torch"
+                                              r".save wrote, or damaged\)$"):
+        load_model(garbage)  # one line, without torch's advice to load it unsafely
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
@@ -143,7 +144,8 @@ def test_bad_checkpoints_are_rejected_clearly(tiny_data, tmp_path):
         load_model(mismatched)
     pickled = tmp_path / "pickled.pt"
     torch.save({"format": "cgdf-checkpoint-1", "obj": _Foreign()}, pickled)
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+    with pytest.raises(CheckpointError, match="holds a Python object of type .*_Foreign, "
+                                              "which is not loaded"):
         load_model(pickled)  # weights_only refuses arbitrary objects
     nan = tmp_path / "nan.pt"
     payload = read_checkpoint(good)

@@ -142,3 +142,24 @@ def test_a_mesh_file_in_another_text_encoding_reads(tmp_path):
     from cgdf.sampling.inputs import load_input
 
     assert load_input(path).has_mesh
+
+
+def test_a_point_cloud_file_that_is_not_a_numeric_array_is_refused_by_name(tmp_path):
+    import pickle
+
+    from cgdf.sampling.inputs import load_input
+
+    pickled = tmp_path / "objects.npy"
+    np.save(pickled, np.array([{"x": 1}], dtype=object), allow_pickle=True)
+    with pytest.raises(ValueError, match=r"objects.npy: not a readable .npy array of points "
+                                         r"\(it holds pickled Python objects\)"):
+        load_input(pickled)
+    cut = tmp_path / "cut.npy"
+    np.save(cut, np.zeros((500, 3)))
+    cut.write_bytes(cut.read_bytes()[:100])
+    with pytest.raises(ValueError, match="cut.npy: not a readable .npy array of points"):
+        load_input(cut)
+    text = tmp_path / "text.npy"
+    text.write_bytes(pickle.dumps("no array here")[:4])
+    with pytest.raises(ValueError, match="text.npy: not a readable .npy array of points"):
+        load_input(text)
