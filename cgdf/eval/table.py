@@ -217,8 +217,8 @@ def pipeline_metrics(result, cloud: np.ndarray, regions: list[np.ndarray], mesh:
 
 def dataset_arms_on_regions(f, cloud: np.ndarray, regions: list[np.ndarray]) -> list[int]:
     """How many of the dataset's good arms (of pairs with quality ≥ 0.5) aim at each region
-    (the TG test): a region with none is one the dataset's generator found no grasp on, so its
-    arm sets have no known way to close."""
+    (the TG test): a region with none is one the dataset's generator found no good grasp on
+    (an arm there that touches without being antipodal may still close a set with the others)."""
     arms = f.transforms.reshape(-1, 4, 4)[good_arm_indices(f)]
     gripper = (f.attrs or {}).get("gripper", "da2")
     return [int(target_grasps(arms, cloud[r], gripper=gripper).sum()) for r in regions]
