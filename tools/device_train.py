@@ -2,7 +2,12 @@
 session's few minutes: calibrate seconds per step on a short run, then train as many steps as the
 budget holds, so the one-cycle schedule ends inside it. Stdlib only: it runs under the device's
 own python3, which has torch but not every package of ours (`tools/device_stage.sh` packs the
-missing wheels, the Rust extension's neighbours and the dataset beside the tree).
+missing wheels and the dataset; the Rust extension is carried as built here).
+
+The training pools of every object (surface and SDF samples, hard negatives) are computed first,
+in parallel on the machine's cores: the trainer computes them one object at a time as batches
+first visit it, which on 2 cores here takes about 2.5 s an object, so a cold cache would take
+minutes of the budget and make the calibration count them as training.
 
 On the device (carry `.device` and `cgdf/_kin.abi3.so`):
 
@@ -11,7 +16,7 @@ On the device (carry `.device` and `cgdf/_kin.abi3.so`):
 Here, a miniature of the same run on the CPU, to check the plumbing:
 
     python tools/device_train.py --out /tmp/device_out --device cpu --config small \\
-        --minutes 0.5 --calibration-steps 4
+        --minutes 5 --calibration-steps 4
 
 It writes ``OUT/model.pt``, ``OUT/history.json`` and ``OUT/train.log`` (the calibration's and
 the run's output); ``last.pt`` stays behind (optimiser state: three times the model's size).
@@ -50,9 +55,10 @@ def main() -> None:
     out, stage = Path(args.out), Path(args.stage)
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_python_path(stage))
-    data = _unpack(stage / "data.tgz", Path("/tmp/cgdf_device_data"))
     start = time.perf_counter()
+    data = _unpack(stage / "data.tgz", Path("/tmp/cgdf_device_data"))
     log = open(out / "train.log", "w")
+    _warm_pools(data, env, log)
     base = [sys.executable, "-m", "cgdf.cli", "train", "--data", str(data), "--device",
             args.device, "--config", args.config, "--no-progress", *RECIPE, *args.extra]
     calib = Path("/tmp/cgdf_device_calibration")
@@ -88,6 +94,32 @@ def _python_path(stage: Path) -> str:
                         *wheels], check=True)
         paths.insert(0, "/tmp/site")
     return os.pathsep.join(paths + [os.environ.get("PYTHONPATH", "")])
+
+
+WARM = """
+import multiprocessing, sys
+from cgdf.data.torch_dataset import GraspDataset
+data = sys.argv[1]
+def warm(job):
+    split, seed, i = job
+    GraspDataset(data, split, seed=seed).pools(i)
+jobs = [(split, seed, i) for split, seed in (("train", 0), ("val", 1))
+        for i in range(len(GraspDataset(data, split).names))]
+with multiprocessing.get_context("fork").Pool() as pool:
+    pool.map(warm, jobs, chunksize=1)
+print(f"pools of {len(jobs)} objects cached", flush=True)
+"""
+"""Fills the pool cache the trainer reads: default pools, the trainer's seeds (0 for train, 1 for
+val, as `cgdf train --seed 0` draws them)."""
+
+
+def _warm_pools(data: Path, env: dict, log) -> None:
+    done = subprocess.run([sys.executable, "-c", WARM, str(data)], env=env, cwd=ROOT,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    log.write(done.stdout)
+    log.flush()
+    if done.returncode != 0:
+        sys.exit(f"device_train: computing the pools failed:\n{done.stdout[-3000:]}")
 
 
 def _unpack(archive: Path, into: Path) -> Path:
