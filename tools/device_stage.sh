@@ -21,6 +21,10 @@ $py -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 --imp
   --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d .device/wheels $pins
 names=$($py -c "import json; s = json.load(open('$data/split.json')); print(' '.join(f'grasps/{n}.h5' for n in s['train'] + s['val']))")
 tar czf .device/data.tgz -C "$data" split.json $names
-size=$(du -cb .device cgdf/_kin.abi3.so | tail -1 | cut -f1)
-echo "staged: $(ls .device/wheels | wc -l) wheels, $(du -h .device/data.tgz | cut -f1) of data; $((size / 1048576)) MiB to carry"
-[ "$size" -le $((60 * 1048576)) ] || { echo "over the 64 MiB carry limit with the tree" >&2; exit 1; }
+# What travels: the tracked tree, untracked files git does not ignore, and the carried paths.
+tree=$( (git ls-files -z; git ls-files -z --others --exclude-standard) | xargs -0 cat | wc -c)
+carried=$(du -cb .device cgdf/_kin.abi3.so | tail -1 | cut -f1)
+size=$((tree + carried))
+echo "staged: $(ls .device/wheels | wc -l) wheels, $(du -h .device/data.tgz | cut -f1) of data;" \
+  "$((size / 1048576)) MiB travel with the tree (the limit: 64)"
+[ "$size" -le $((63 * 1048576)) ] || { echo "over the device's 64 MiB limit" >&2; exit 1; }

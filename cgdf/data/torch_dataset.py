@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
+import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -233,8 +235,8 @@ class GraspDataset(Dataset):
                 with open(cache_path, "rb") as fh, np.load(fh) as z:  # fh: closed on failure
                     return ObjectPools(name, z["surface"], z["sdf_points"], z["sdf"],
                                        z["grasps"], z["negatives"])
-            except Exception:  # noqa: BLE001 - a damaged cache entry is recomputed, replaced
-                pass
+            except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile, zlib.error):
+                pass  # a damaged cache entry is recomputed and replaced below
         f = read_grasp_file(path)
         pools = compute_pools(f, self.config, seed=self.seed)
         if len(pools.grasps) == 0:

@@ -85,18 +85,19 @@ def write_payload(path: str | os.PathLike, payload: dict) -> Path:
     return path
 
 
-def load_failure(exc: Exception) -> str:
-    """One line on why ``torch.load(weights_only=True)`` failed. torch's own messages run to
-    paragraphs, and for a file that is not a checkpoint they advise loading it with
-    ``weights_only=False``, which would run whatever code the file holds."""
+def load_failure(exc: Exception, head: bytes) -> str:
+    """One line on why ``torch.load(weights_only=True)`` failed on a file that starts with
+    ``head``. torch's own messages run to paragraphs, and for a file that is not a checkpoint
+    they advise loading it with ``weights_only=False``, which would run whatever code it holds."""
     text = str(exc)
-    if "Weights only load failed" in text:
-        foreign = re.search(r"Unsupported global: GLOBAL (\S+)", text)
-        if foreign:
-            return f"it holds a Python object of type {foreign.group(1)}, which is not loaded"
-        return "not a file torch.save wrote, or damaged"
+    foreign = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+    if foreign:
+        return f"it holds a Python object of type {foreign.group(1)}, which is not loaded"
+    if not head.startswith(b"PK\x03\x04"):  # torch.save writes zip archives
+        return "not a file torch.save wrote"
     lines = [line.strip() for line in text.splitlines() if line.strip()]
-    return f"{type(exc).__name__}: {lines[0].split('. ')[0]}" if lines else type(exc).__name__
+    first = lines[0].split(". ")[0] if lines else type(exc).__name__
+    return f"damaged: {first}"
 
 
 def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu", *,
@@ -110,11 +111,15 @@ def read_checkpoint(path: str | os.PathLike, device: str | torch.device = "cpu",
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint")
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if not head:
+        raise CheckpointError(f"{path}: not a readable checkpoint (an empty file)")
     try:
         payload = torch.load(path, map_location=device, weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises many types for bad files
-        raise CheckpointError(f"{path}: not a readable checkpoint ({load_failure(exc)})"
-                              ) from exc
+        raise CheckpointError(f"{path}: not a readable checkpoint "
+                              f"({load_failure(exc, head)})") from exc
     if not isinstance(payload, dict) or payload.get("format") != kind:
         found = payload.get("format") if isinstance(payload, dict) else None
         raise CheckpointError(f"{path}: not a {KINDS.get(kind, kind)} (format {kind!r} "

@@ -97,13 +97,7 @@ def load_input(path: str | os.PathLike, seed: int = 0, n_points: int = CLOUD_POI
             raise ValueError(f"{path}: the grasp file's mesh was not found")
         return from_object(f.mesh, seed, n_points)
     if suffix == ".npy":
-        try:
-            points = np.load(path, allow_pickle=False)
-        except (ValueError, OSError, EOFError) as exc:  # no .npy header, pickled, truncated
-            # numpy's words for a pickle advise loading it unsafely; never do that here
-            reason = "it holds pickled Python objects" if "pickle" in str(exc) else exc
-            raise ValueError(f"{path}: not a readable .npy array of points ({reason})") from exc
-        return _cloud_input(path, points, seed, n_points)
+        return _cloud_input(path, _read_npy(path), seed, n_points)
     import trimesh
 
     try:
@@ -136,6 +130,26 @@ def _triangles(path: Path, loaded) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"{path}: holds no triangles")
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def _read_npy(path: Path) -> np.ndarray:
+    """A numeric array from a ``.npy`` file, or a ValueError naming what the file holds
+    instead (numpy's own words for some of these advise loading the file unsafely)."""
+    with open(path, "rb") as fh:
+        if fh.read(6) != b"\x93NUMPY":
+            raise ValueError(f"{path}: not a .npy file (no NumPy header)")
+        fh.seek(0)
+        try:
+            points = np.load(fh, allow_pickle=False)
+        except ValueError as exc:
+            if "Object arrays" in str(exc):
+                raise ValueError(f"{path}: holds Python objects, not a numeric array") from exc
+            raise ValueError(f"{path}: not a readable .npy array ({exc})") from exc
+        except (OSError, EOFError) as exc:  # cut off
+            raise ValueError(f"{path}: not a readable .npy array ({exc})") from exc
+    if points.dtype.kind not in "biuf":
+        raise ValueError(f"{path}: holds {points.dtype} values, not point coordinates")
+    return points
 
 
 def _cloud_input(path: Path, points: np.ndarray, seed: int, n_points: int) -> SampleInput:

@@ -131,6 +131,8 @@ def test_convex_parts_of_a_concave_mesh_are_cached(tmp_path, monkeypatch):
     assert all(np.array_equal(a, b) for a, b in zip(parts, again))
     files[0].write_bytes(b"damaged")  # a broken cache entry is recomputed
     assert len(convex_parts(v, f)) == len(parts)
+    files[0].write_bytes(files[0].read_bytes()[:60])  # a cut-off zip: its handle is closed too
+    assert len(convex_parts(v, f)) == len(parts)
     box = trimesh.creation.box(extents=(0.1, 0.2, 0.3))
     assert len(convex_parts(box.vertices, box.faces, cache=False)) == 1
 

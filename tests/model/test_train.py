@@ -125,11 +125,19 @@ def test_bad_checkpoints_are_rejected_clearly(tiny_data, tmp_path):
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint at all")
     with pytest.raises(CheckpointError, match=r"not a readable checkpoint \(not a file torch"
-                                              r".save wrote, or damaged\)$"):
+                                              r".save wrote\)$"):
         load_model(garbage)  # one line, without torch's advice to load it unsafely
+    text = tmp_path / "text.pt"
+    text.write_text("a checkpoint, honestly\n")
+    with pytest.raises(CheckpointError, match=r"\(not a file torch.save wrote\)$"):
+        load_model(text)
+    empty = tmp_path / "empty.pt"
+    empty.write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"\(an empty file\)$"):
+        load_model(empty)
     truncated = tmp_path / "truncated.pt"
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+    with pytest.raises(CheckpointError, match=r"not a readable checkpoint \(damaged: "):
         load_model(truncated)
     foreign = tmp_path / "tensor.pt"
     torch.save({"weights": torch.zeros(3)}, foreign)

@@ -145,21 +145,22 @@ def test_a_mesh_file_in_another_text_encoding_reads(tmp_path):
 
 
 def test_a_point_cloud_file_that_is_not_a_numeric_array_is_refused_by_name(tmp_path):
-    import pickle
-
     from cgdf.sampling.inputs import load_input
 
-    pickled = tmp_path / "objects.npy"
-    np.save(pickled, np.array([{"x": 1}], dtype=object), allow_pickle=True)
-    with pytest.raises(ValueError, match=r"objects.npy: not a readable .npy array of points "
-                                         r"\(it holds pickled Python objects\)"):
-        load_input(pickled)
-    cut = tmp_path / "cut.npy"
-    np.save(cut, np.zeros((500, 3)))
-    cut.write_bytes(cut.read_bytes()[:100])
-    with pytest.raises(ValueError, match="cut.npy: not a readable .npy array of points"):
-        load_input(cut)
-    text = tmp_path / "text.npy"
-    text.write_bytes(pickle.dumps("no array here")[:4])
-    with pytest.raises(ValueError, match="text.npy: not a readable .npy array of points"):
-        load_input(text)
+    cases = {"objects.npy": "holds Python objects, not a numeric array",
+             "text.npy": r"not a .npy file \(no NumPy header\)",
+             "archive.npy": r"not a .npy file \(no NumPy header\)",
+             "empty.npy": r"not a .npy file \(no NumPy header\)",
+             "words.npy": "holds <U1 values, not point coordinates",
+             "cut.npy": r"not a readable .npy array \("}
+    np.save(tmp_path / "objects.npy", np.array([{"x": 1}], dtype=object), allow_pickle=True)
+    (tmp_path / "text.npy").write_text("0.1 0.2 0.3\n")
+    np.savez(tmp_path / "archive.npz", points=np.zeros((10, 3)))
+    (tmp_path / "archive.npz").rename(tmp_path / "archive.npy")
+    (tmp_path / "empty.npy").write_bytes(b"")
+    np.save(tmp_path / "words.npy", np.array(["a", "b", "c"]))
+    np.save(tmp_path / "cut.npy", np.zeros((500, 3)))
+    (tmp_path / "cut.npy").write_bytes((tmp_path / "cut.npy").read_bytes()[:100])
+    for name, message in cases.items():
+        with pytest.raises(ValueError, match=f"{name}: {message}"):
+            load_input(tmp_path / name)
