@@ -49,6 +49,7 @@ PART_BYTES = 15 * 2**20
 PARTS_PER_CALL = 4
 """Parts of 15 MiB that fit one call's return (8 files, 64 MiB) beside the manifest and logs."""
 DATA = Path("/tmp/cgdf_device_data")
+CALIBRATION = Path("/tmp/cgdf_device_calibration")
 RUN = Path("/tmp/cgdf_device_run")
 
 
@@ -85,11 +86,10 @@ def train(args, out: Path, stage: Path, deadline: float, log) -> None:
     _run([sys.executable, "-c", WARM, str(data)], env, log, deadline)
     base = [sys.executable, "-m", "cgdf.cli", "train", "--data", str(data), "--device",
             args.device, "--config", args.config, "--no-progress", *RECIPE, *args.extra]
-    calib = Path("/tmp/cgdf_device_calibration")
-    shutil.rmtree(calib, ignore_errors=True)
-    _run(base + ["--out", str(calib), "--steps", str(args.calibration_steps)], env, log,
+    shutil.rmtree(CALIBRATION, ignore_errors=True)
+    _run(base + ["--out", str(CALIBRATION), "--steps", str(args.calibration_steps)], env, log,
          deadline)
-    step_seconds = _seconds_per_step(calib / "train.mcap", env)
+    step_seconds = _seconds_per_step(CALIBRATION / "train.mcap", env)
     left = deadline - time.monotonic()
     steps = max(1, int(0.9 * (left - 60) / step_seconds))  # 60 s: start, validation, saving
     _say(log, f"calibration: {step_seconds:.3f} s per step; {left:.0f} s left: {steps} steps")

@@ -39,7 +39,7 @@ from cgdf.train.adversarial import climb, exact_labels
 from cgdf.train.evaluator_config import EvaluatorTrainConfig
 from cgdf.train.evaluator_data import SOURCES, ObjectLabels, read_labels, region_flags
 from cgdf.train.loop import StepLoop
-from cgdf.train.trainer import NonFiniteTraining, _refuse_earlier_run
+from cgdf.train.trainer import NonFiniteTraining, refuse_earlier_run
 
 
 def read_label_dir(root: str | Path) -> list[ObjectLabels]:
@@ -229,7 +229,7 @@ class EvaluatorTrainer(StepLoop):
                  resume: bool = False, overwrite: bool = False) -> None:
         self.out = Path(out)
         if not resume and not overwrite:
-            _refuse_earlier_run(self.out, ("evaluator.pt", "last.pt", "train.mcap"))
+            refuse_earlier_run(self.out, ("evaluator.pt", "last.pt", "train.mcap"))
         payload = None
         if resume:
             resumed, payload = _read_last(self.out)

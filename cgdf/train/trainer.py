@@ -151,7 +151,7 @@ def _at_plane_resolution(config: ModelConfig, resolution: int, resume: bool) -> 
     return replace(config, plane_resolution=resolution)
 
 
-def _refuse_earlier_run(out: Path, files: tuple[str, ...] = ("model.pt", "last.pt",
+def refuse_earlier_run(out: Path, files: tuple[str, ...] = ("model.pt", "last.pt",
                                                               "train.mcap")) -> None:
     """A new run into a directory that holds one (any of ``files``) would replace its
     checkpoints and log."""
@@ -172,7 +172,7 @@ class Trainer(StepLoop):
                  overwrite: bool = False, plane_resolution: int | None = None) -> None:
         self.out = Path(out)
         if not resume and not overwrite:
-            _refuse_earlier_run(self.out)
+            refuse_earlier_run(self.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.device = rank_device(torch.device(device), int(os.environ.get("LOCAL_RANK", 0)))
         self.dist = _Distributed(self.device)

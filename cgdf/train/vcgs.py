@@ -21,7 +21,7 @@ from cgdf.model.checkpoint import (CheckpointError, checkpoint_arch, data_finger
                                    read_checkpoint, save_checkpoint)
 from cgdf.model.vcgs import ARCH, VcgsConfig, VcgsModel
 from cgdf.train.loop import StepLoop
-from cgdf.train.trainer import NonFiniteTraining, _refuse_earlier_run, lr_factor
+from cgdf.train.trainer import NonFiniteTraining, refuse_earlier_run, lr_factor
 from cgdf.train.vcgs_config import VcgsTrainConfig
 from cgdf.train.vcgs_data import EmptySplit, RegionBatch, RegionDataset
 
@@ -78,7 +78,7 @@ class VcgsTrainer(StepLoop):
                  resume: bool = False, overwrite: bool = False) -> None:
         self.out = Path(out)
         if not resume and not overwrite:
-            _refuse_earlier_run(self.out)
+            refuse_earlier_run(self.out)
         self.device = torch.device(device)
         self.step = 0
         self.history: list[dict] = []
